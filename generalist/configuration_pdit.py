@@ -43,7 +43,10 @@ class PDiTConfig(PretrainedConfig):
         n_layers: L, the number of PDiT blocks (or of each stack for the other variants).
         perceiver_heads / decider_heads: attention heads of each transformer.
         mlp_ratio: feed-forward width over model width.
-        dropout: dropout on attention outputs and feed-forward outputs.
+        dropout: dropout on the attention and feed-forward outputs (the residual branches).
+        attention_dropout: dropout on the attention weights. Off by default: it costs a random
+            mask over every [heads, S, S] score matrix and forces attention off the fused kernel
+            (measured in docs/performance.md), and learning did not need it there.
         context_length: K, the timesteps in the deciding context.
         layout: the deciding-token layout: `rtg-obs-act`, `obs-act` or `obs`.
         carry: `refill` (return/action slots carry from layer to layer; observation slots are
@@ -69,6 +72,7 @@ class PDiTConfig(PretrainedConfig):
         decider_heads: int = 4,
         mlp_ratio: int = 4,
         dropout: float = 0.1,
+        attention_dropout: float = 0.0,
         context_length: int = 10,
         layout: str = "rtg-obs-act",
         carry: str = "refill",
@@ -87,6 +91,7 @@ class PDiTConfig(PretrainedConfig):
         self.decider_heads = decider_heads
         self.mlp_ratio = mlp_ratio
         self.dropout = dropout
+        self.attention_dropout = attention_dropout
         self.context_length = context_length
         self.layout = layout
         self.carry = carry

@@ -59,6 +59,7 @@ from .envs import make_env, make_vec_env
 from .io import atomic_write_text
 from .model_card import render_model_card
 from .modeling_pdit import PDiTForMultiTask
+from .precision import PRECISIONS
 from .tasks import TaskSpec, get_task
 
 logger = logging.getLogger(__name__)
@@ -169,10 +170,10 @@ class ModelPolicy:
     """A model acting through `generalist.rollout` (perceiver cache where the variant allows)."""
 
     def __init__(self, model: PDiTForMultiTask, task: str, num_envs: int, use_cache: bool | None = None,
-                 temperature: float = 0.0, seed: int = 0) -> None:
+                 temperature: float = 0.0, seed: int = 0, precision: str = "fp32") -> None:
         self.model, self.task, self.temperature = model, task, temperature
         use_cache = model.supports_perception_cache if use_cache is None else use_cache
-        self.state = rollout.initial_state(model, task, num_envs, 0.0, use_cache)
+        self.state = rollout.initial_state(model, task, num_envs, 0.0, use_cache, precision)
         device = self.state.mask.device
         self.generator = torch.Generator(device).manual_seed(seed) if temperature > 0 else None
 
@@ -275,7 +276,7 @@ def run_episodes(env: Any, policy: Policy, task: TaskSpec, jobs: Sequence[tuple[
 def evaluate_task(task: str | TaskSpec, model: PDiTForMultiTask | None = None, *, episodes: int | None = None,
                   target_returns: Sequence[float] | None = None, num_envs: int = 16, vectorization: str | None = None,
                   max_steps: int | None = None, temperature: float = 0.0,
-                  use_cache: bool | None = None) -> dict[str, Any]:
+                  use_cache: bool | None = None, precision: str = "fp32") -> dict[str, Any]:
     """Evaluate `model` (None: a uniform random policy) on one task; nothing is written.
 
     `episodes` / `target_returns` default to the task card's; a random policy ignores targets.
@@ -286,7 +287,8 @@ def evaluate_task(task: str | TaskSpec, model: PDiTForMultiTask | None = None, *
     targets = list(target_returns or protocol.target_returns) if model is not None else [None]
     jobs = [(seed, target) for target in targets for seed in protocol.seeds]
     n = min(num_envs, len(jobs))
-    policy = RandomPolicy(spec, n) if model is None else ModelPolicy(model, spec.name, n, use_cache, temperature)
+    policy = RandomPolicy(spec, n) if model is None else ModelPolicy(model, spec.name, n, use_cache, temperature,
+                                                                     precision=precision)
     env = make_vec_env(spec, n, vectorization=vectorization)
     try:
         records, timing = run_episodes(env, policy, spec, jobs, max_steps)
@@ -301,7 +303,8 @@ def evaluate_task(task: str | TaskSpec, model: PDiTForMultiTask | None = None, *
 
 
 def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episodes: Sequence[int],
-                           num_envs: int = 16, use_cache: bool | None = None) -> dict[str, Any]:
+                           num_envs: int = 16, use_cache: bool | None = None,
+                           precision: str = "fp32") -> dict[str, Any]:
     """Action accuracy (discrete) or mean squared error (continuous, averaged over dimensions) of
     the model's greedy action at every step of the dataset episodes `episodes`, teacher-forced
     along the logged actions and rewards. `table` is a `generalist.data.EpisodeTable`."""
@@ -319,7 +322,7 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
     t = np.zeros(n, dtype=np.int64)
     active = np.ones(n, dtype=bool)
     use_cache = model.supports_perception_cache if use_cache is None else use_cache
-    state = rollout.initial_state(model, spec.name, n, [episode_return[e] for e in slot], use_cache)
+    state = rollout.initial_state(model, spec.name, n, [episode_return[e] for e in slot], use_cache, precision)
     total, steps = 0.0, 0
     while active.any():
         observations = {c: column.take(column.offsets[slot] + t) for c, column in columns.items()}
@@ -511,6 +514,7 @@ class Settings:
     target_returns: tuple[float, ...] | None = None
     max_steps: int | None = None
     temperature: float = 0.0
+    precision: str = "fp32"
     dataset_quality: str | None = None
     heldout_fraction: float = 0.1
 
@@ -568,7 +572,8 @@ def run_evaluation(tasks: Sequence[str], out_dir: str | Path, settings: Settings
         try:
             record.update(evaluate_task(task, model, episodes=settings.episodes, target_returns=settings.target_returns,
                                         num_envs=num_envs, vectorization=vectorization, max_steps=settings.max_steps,
-                                        temperature=settings.temperature, use_cache=use_cache))
+                                        temperature=settings.temperature, use_cache=use_cache,
+                                        precision=settings.precision))
             if settings.dataset_quality is not None:
                 record["offline"] = _offline(model, task, settings, num_envs, use_cache)
             record["status"] = "done"
@@ -606,7 +611,7 @@ def _offline(model: PDiTForMultiTask | None, task: str, settings: Settings, num_
         raise ValueError("offline action metrics need a model")
     table = load_episodes(task, settings.dataset_quality)
     _, heldout = heldout_split(table.num_episodes, settings.heldout_fraction)
-    metrics = offline_action_metrics(model, task, table, heldout, num_envs, use_cache)
+    metrics = offline_action_metrics(model, task, table, heldout, num_envs, use_cache, settings.precision)
     return {"quality": settings.dataset_quality, "heldout_fraction": settings.heldout_fraction, **metrics}
 
 
@@ -621,6 +626,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--target-returns", type=float, nargs="+", help="for every task (default: the task card's)")
     parser.add_argument("--max-steps", type=int, help="cut episodes after this many steps (tests, smoke runs)")
     parser.add_argument("--temperature", type=float, default=0.0, help="0: greedy; >0: sample discrete actions")
+    parser.add_argument("--precision", choices=PRECISIONS, default="fp32",
+                        help="the model's maths: fp32, or bf16 autocast (docs/performance.md)")
     parser.add_argument("--num-envs", type=int, default=16)
     parser.add_argument("--vectorization", choices=("sync", "async"), help="default: the measured faster one per domain")
     parser.add_argument("--no-cache", action="store_true", help="recompute the whole window's perception every step")
@@ -649,7 +656,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = Settings(policy=args.policy, model=str(Path(args.model).resolve()) if model is not None else None,
                         weights=weights_digest(args.model) if model is not None else None,
                         episodes=args.episodes, target_returns=tuple(args.target_returns) if args.target_returns else None,
-                        max_steps=args.max_steps, temperature=args.temperature, dataset_quality=args.dataset_quality,
+                        max_steps=args.max_steps, temperature=args.temperature, precision=args.precision,
+                        dataset_quality=args.dataset_quality,
                         heldout_fraction=args.heldout_fraction)
     out = Path(args.out or Path("evaluation") / (Path(args.model).resolve().name if model is not None else "random"))
     results = run_evaluation(args.tasks, out, settings, model=model, num_envs=args.num_envs,

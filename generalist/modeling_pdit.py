@@ -55,11 +55,12 @@ DECIDER_SLOTS = {"rtg-obs-act": ("rtg", "obs", "act"), "obs-act": ("obs", "act")
 
 
 def attention_mask(key_valid: Tensor, structure: Tensor | None = None) -> Tensor:
-    """Boolean SDPA mask [B, 1, S, S] (True = may attend) from key validity and a structure.
+    """Boolean attention mask [B, 1, S, S] (True = may attend) from key validity and a structure.
 
     `structure` [S, S] is e.g. the causal lower triangle. Every query may always attend to itself,
     so a padded query never sees an all-masked row (which would make softmax NaN); its output is
-    ignored downstream by the loss mask.
+    ignored downstream by the loss mask. Where the only structure is padding and some key is
+    always valid (the perceiver's integration token), `key_padding_mask` is the cheaper form.
     """
     size = key_valid.shape[-1]
     mask = key_valid[:, None, None, :].expand(-1, 1, size, size)
@@ -69,8 +70,35 @@ def attention_mask(key_valid: Tensor, structure: Tensor | None = None) -> Tensor
     return mask | eye
 
 
+def key_padding_mask(key_valid: Tensor) -> Tensor:
+    """Boolean mask [B, 1, 1, S] that broadcasts over queries: S times smaller than the square
+    mask. Only safe when every row has a valid key (no query may see an all-masked row)."""
+    return key_valid[:, None, None, :]
+
+
+def attend(q: Tensor, k: Tensor, v: Tensor, mask: Tensor | None, dropout: float,
+           need_weights: bool) -> tuple[Tensor, Tensor | None]:
+    """Softmax attention over [B, heads, S, d]; `mask` is boolean (True = may attend) or None.
+
+    The kernel follows the precision, because on this class of CPU they differ by up to 8x
+    (docs/performance.md): in fp32, SDPA's fused flash kernel is fastest; in bf16 that kernel is
+    3-8x slower than fp32, while the two batched matrix products of the spelled-out maths run on
+    the bf16 matrix units, so bf16 takes that path (its softmax accumulates in fp32 internally).
+    Attention-weight dropout forces SDPA off its fused kernel, so it is a separate, default-off
+    setting (`attention_dropout`).
+    """
+    if not need_weights and (q.device.type != "cpu" or q.dtype == torch.float32):
+        return F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=dropout), None
+    scores = (q @ k.transpose(-2, -1)) * (q.shape[-1] ** -0.5)
+    if mask is not None:
+        scores = scores.masked_fill(~mask, float("-inf"))
+    weights = scores.softmax(dim=-1)
+    out = F.dropout(weights, dropout) @ v if dropout else weights @ v
+    return out, (weights if need_weights else None)
+
+
 class SelfAttention(nn.Module):
-    """Multi-head self-attention on `scaled_dot_product_attention`; weights on request."""
+    """Multi-head self-attention (`attend` picks the kernel); weights on request."""
 
     def __init__(self, width: int, heads: int, dropout: float) -> None:
         super().__init__()
@@ -79,33 +107,26 @@ class SelfAttention(nn.Module):
         self.proj = nn.Linear(width, width)
         self.dropout = dropout
 
-    def forward(self, x: Tensor, mask: Tensor, need_weights: bool = False) -> tuple[Tensor, Tensor | None]:
+    def forward(self, x: Tensor, mask: Tensor | None, need_weights: bool = False) -> tuple[Tensor, Tensor | None]:
         batch, length, width = x.shape
         q, k, v = self.qkv(x).view(batch, length, 3, self.heads, width // self.heads).permute(2, 0, 3, 1, 4)
-        weights = None
-        if need_weights:  # the same maths as SDPA, spelled out so the weights can be returned
-            scores = (q @ k.transpose(-2, -1)) / math.sqrt(q.shape[-1])
-            weights = scores.masked_fill(~mask, float("-inf")).softmax(dim=-1)
-            out = F.dropout(weights, self.dropout, self.training) @ v
-        else:
-            out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask,
-                                                 dropout_p=self.dropout if self.training else 0.0)
+        out, weights = attend(q, k, v, mask, self.dropout if self.training else 0.0, need_weights)
         return self.proj(out.transpose(1, 2).reshape(batch, length, width)), weights
 
 
 class Block(nn.Module):
     """Pre-LayerNorm transformer block; the mask decides whether it perceives or decides."""
 
-    def __init__(self, width: int, heads: int, mlp_ratio: int, dropout: float) -> None:
+    def __init__(self, width: int, heads: int, mlp_ratio: int, dropout: float, attention_dropout: float = 0.0) -> None:
         super().__init__()
         self.ln_attn = nn.LayerNorm(width)
-        self.attn = SelfAttention(width, heads, dropout)
+        self.attn = SelfAttention(width, heads, attention_dropout)
         self.ln_mlp = nn.LayerNorm(width)
         self.mlp = nn.Sequential(nn.Linear(width, mlp_ratio * width), nn.GELU(),
                                  nn.Linear(mlp_ratio * width, width), nn.Dropout(dropout))
         self.drop = nn.Dropout(dropout)
 
-    def forward(self, x: Tensor, mask: Tensor, need_weights: bool = False) -> tuple[Tensor, Tensor | None]:
+    def forward(self, x: Tensor, mask: Tensor | None, need_weights: bool = False) -> tuple[Tensor, Tensor | None]:
         attended, weights = self.attn(self.ln_attn(x), mask, need_weights)
         x = x + self.drop(attended)
         return x + self.mlp(self.ln_mlp(x)), weights
@@ -175,39 +196,36 @@ class ObservationEmbedding(nn.Module):
         if key not in self.value:
             self.value[key] = nn.Linear(n_in, width)
 
-    def observation_tokens(self, spec: dict[str, Any], obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """E(o): the observation tokens [..., N, Dp] (no positions) and their validity [..., N]."""
+    def observation_tokens(self, spec: dict[str, Any], obs: dict[str, Tensor]) -> tuple[list[Tensor], Tensor | None]:
+        """E(o) in parts to be concatenated once: [..., n_i, Dp] each (no positions), and the
+        validity of the trailing mission words [..., M] (None: no token can be padded)."""
         modality = spec["modality"]
         if modality in ("image", "state"):
             values = obs["patches"] if modality == "image" else obs["state_tokens"]
-            tokens = self.value[f"{modality}{spec['token_dim']}"](values)
-            return tokens, torch.ones(tokens.shape[:-1], dtype=torch.bool, device=tokens.device)
+            return [self.value[f"{modality}{spec['token_dim']}"](values)], None
         if spec["grid_mode"] == "cell":
             cells = obs["cells"]
             grid = self.cell_object(cells[..., 0]) + self.cell_color(cells[..., 1]) + self.cell_state(cells[..., 2])
         else:
             grid = self.value[f"plane{spec['plane_dim']}"](obs["planes"])
-        # Missions are padded to the tokenizer's maximum; drop the word slots no mission in this
-        # batch uses (masked tokens change nothing, so the result is the same, only cheaper).
-        words_used = obs["mission_mask"].bool().flatten(0, -2).any(0).nonzero()
-        n_words = int(words_used.max()) + 1 if words_used.numel() else 0
-        mission, mission_mask = obs["mission"][..., :n_words], obs["mission_mask"][..., :n_words].bool()
-        tokens = torch.cat([grid, self.direction(obs["direction"]).unsqueeze(-2), self.words(mission)], dim=-2)
-        valid = torch.cat([torch.ones(grid.shape[:-2] + (grid.shape[-2] + 1,), dtype=torch.bool, device=grid.device),
-                           mission_mask], dim=-1)
-        return tokens, valid
+        # Mission slots may come trimmed to the batch's longest mission
+        # (tokenization.trim_unused_words): the token count follows the input.
+        return [grid, self.direction(obs["direction"]).unsqueeze(-2), self.words(obs["mission"])], obs["mission_mask"].bool()
 
     def forward(self, index: int, spec: dict[str, Any], obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        tokens, valid = self.observation_tokens(spec, obs)
-        positions = self.positions[self.position_keys[index]]
-        if self.integration is None:
-            return tokens + positions[: tokens.shape[-2]], valid
-        integration = self.integration
-        if self.task is not None:
-            integration = integration + self.task.weight[index]
-        integration = integration.expand(tokens.shape[:-2] + (1, tokens.shape[-1]))
-        tokens = torch.cat([integration, tokens], dim=-2) + positions[: tokens.shape[-2] + 1]
-        valid = torch.cat([torch.ones_like(valid[..., :1]), valid], dim=-1)
+        """`[e_int ; E(o)] + E_pos` [..., 1+N, Dp] (without e_int when it has none) and validity."""
+        parts, word_valid = self.observation_tokens(spec, obs)
+        lead, width = parts[0].shape[:-2], parts[0].shape[-1]
+        if self.integration is not None:
+            integration = self.integration
+            if self.task is not None:
+                integration = integration + self.task.weight[index]
+            parts.insert(0, integration.expand(lead + (1, width)))
+        tokens = parts[0] if len(parts) == 1 else torch.cat(parts, dim=-2)
+        tokens = tokens + self.positions[self.position_keys[index]][: tokens.shape[-2]]
+        valid = torch.ones(lead + (tokens.shape[-2],), dtype=torch.bool, device=tokens.device)
+        if word_valid is not None:
+            valid[..., tokens.shape[-2] - word_valid.shape[-1]:] = word_valid
         return tokens, valid
 
 
@@ -374,7 +392,7 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
         has_perceiver = v in ("pdit", "no_dense", "vanilla", "no_decider")
         has_decider = v != "no_decider"
         self.observation_embedding = ObservationEmbedding(config) if v not in ("no_perceiver", "dt") else None
-        block = lambda w, h: Block(w, h, config.mlp_ratio, config.dropout)  # noqa: E731
+        block = lambda w, h: Block(w, h, config.mlp_ratio, config.dropout, config.attention_dropout)  # noqa: E731
         self.perceiver = nn.ModuleList([block(Dp, config.perceiver_heads) for _ in range(L)]) if has_perceiver else None
         self.decider = nn.ModuleList([block(Dd, config.decider_heads) for _ in range(L)]) if has_decider else None
         # W_l: Dp -> Dd, one per layer when interleaved, one for the vanilla stack.
@@ -436,15 +454,26 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
 
     # ---- public API -------------------------------------------------------------------------
 
-    def forward(self, batch: dict[str, dict[str, Any]], output_attentions: bool = False,
-                return_loss: bool = True) -> PDiTOutput:
-        """Predict the action of every timestep of every window; losses when `return_loss`."""
+    def check_batch(self, batch: dict[str, dict[str, Any]]) -> None:
+        """Raise a clear error (naming the task and the field) on a batch the model cannot take:
+        missing fields, shapes, dtypes, action ids or bounds, non-finite values."""
         if not batch:
             raise ValueError("empty batch: expected {task name: sub-batch}")
+        for name in batch:
+            self._validate(name, self.config.task_index(name), batch[name])
+
+    def forward(self, batch: dict[str, dict[str, Any]], output_attentions: bool = False,
+                return_loss: bool = True, check_inputs: bool = True) -> PDiTOutput:
+        """Predict the action of every timestep of every window; losses when `return_loss`.
+
+        `check_inputs=False` skips `check_batch`, for callers that ran it already where the
+        batch was made (the trainer checks each batch on the host before moving it, so the
+        forward pass has no value checks that wait on the device).
+        """
+        if check_inputs:
+            self.check_batch(batch)
         names = list(batch)
         indices = [self.config.task_index(n) for n in names]
-        for name, index in zip(names, indices):
-            self._validate(name, index, batch[name])
         rows = [batch[n]["attention_mask"].shape[0] for n in names]
         attentions: dict[str, list[Tensor]] = {"perceiver": [], "decider": []}
         if self.config.variant in CACHEABLE_VARIANTS:
@@ -502,6 +531,8 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
         """Perceiving tokens of all rows, padded to a common N: [B, K, 1+N, Dp] and validity."""
         parts = [self.observation_embedding(i, self.config.tasks[i]["tokens"], batch[n]["observations"])
                  for n, i in zip(names, indices)]
+        if len(parts) == 1:  # a single-task batch (the default): nothing to pad or join
+            return parts[0]
         width = max(t.shape[-2] for t, _ in parts)
         tokens = torch.cat([F.pad(t, (0, 0, 0, width - t.shape[-2])) for t, _ in parts])
         valid = torch.cat([F.pad(m, (0, width - m.shape[-1])) for _, m in parts])
@@ -517,7 +548,10 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
         tokens, valid = self._embed(names, indices, batch)
         B, K = tokens.shape[:2]
         z = tokens.flatten(0, 1)  # the perceiving block is shared over timesteps: run B*K sequences
-        mask = attention_mask(valid.flatten(0, 1))
+        # Only mission words are ever padded, and the integration token always is valid: frames
+        # and state vectors need no mask at all, BabyAI a key-padding one.
+        pads = any(self.config.tasks[i]["tokens"]["modality"] == "grid" for i in indices)
+        mask = key_padding_mask(valid.flatten(0, 1)) if pads else None
         integration = []
         for block in self.perceiver:
             z, weights = block(z, mask, attentions is not None)
@@ -692,8 +726,9 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
         return [self._head(i, self.readout(feature)) for i, feature in zip(indices, features)]
 
     def _head(self, index: int, readout: Tensor) -> Tensor:
-        """Task `index`'s head on readout features: logits, or actions squashed into the bounds."""
-        out = self.heads[index](readout)
+        """Task `index`'s head on readout features: logits, or actions squashed into the bounds.
+        Always fp32 (under bf16 autocast too), so losses and chosen actions keep full precision."""
+        out = self.heads[index](readout).float()
         if self.config.tasks[index]["action"]["kind"] == "continuous":
             low, high = self._bounds(index, out)
             out = low + (torch.tanh(out) + 1) * (high - low) / 2
@@ -759,8 +794,11 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
         else:
             grid = {"cells": ((spec["n_grid_tokens"], 3), False)} if spec["grid_mode"] == "cell" else \
                 {"planes": ((spec["n_grid_tokens"], spec["plane_dim"]), True)}
-            expected = {**grid, "direction": ((), False), "mission": ((spec["n_words"],), False),
-                        "mission_mask": ((spec["n_words"],), None)}
+            # The word slots may be trimmed (tokenization.trim_unused_words), never widened.
+            words = obs.get("mission", torch.empty(0)).shape[-1:]
+            if not words or words[0] > spec["n_words"]:
+                words = (spec["n_words"],)
+            expected = {**grid, "direction": ((), False), "mission": (words, False), "mission_mask": (words, None)}
         for field, (shape, floating) in expected.items():
             if field not in obs:
                 raise ValueError(f"task {name!r}: observations lack field {field!r} "

@@ -34,7 +34,9 @@ import torch
 from torch import Tensor
 
 from .modeling_pdit import PDiTForMultiTask, action_bounds
+from .precision import PRECISIONS, autocast
 from .tasks import get_task
+from .tokenization import trim_unused_words
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +52,8 @@ class RolloutState:
         value the newest observation was conditioned on (the next reward is subtracted from it).
     steps: [N] actions taken in each environment's current episode.
     use_cache: which of the two paths (see the module docstring) this state belongs to.
+    precision: `fp32` or `bf16` (generalist.precision): the maths of every model call; a cached
+        and a recomputed rollout choose the same actions within one precision.
     """
 
     perception: Tensor | None
@@ -61,6 +65,7 @@ class RolloutState:
     return_to_go: Tensor
     steps: Tensor
     use_cache: bool
+    precision: str = "fp32"
 
     @property
     def num_envs(self) -> int:
@@ -85,7 +90,7 @@ def _action_filler(model: PDiTForMultiTask, task: str, shape: tuple[int, ...], d
 
 
 def initial_state(model: PDiTForMultiTask, task: str, num_envs: int, target_return: float | Sequence[float],
-                  use_cache: bool = True) -> RolloutState:
+                  use_cache: bool = True, precision: str = "fp32") -> RolloutState:
     """An empty history for `num_envs` environments about to start an episode.
 
     `use_cache=True` on a variant that cannot cache (`no_decider`, `gato`) is an error rather than
@@ -93,6 +98,8 @@ def initial_state(model: PDiTForMultiTask, task: str, num_envs: int, target_retu
     """
     if use_cache and not model.supports_perception_cache:
         raise ValueError(f"variant {model.config.variant!r} cannot cache perception; use use_cache=False")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision {precision!r} is unknown; expected one of {PRECISIONS}")
     device, K = _device(model), model.config.context_length
     return RolloutState(
         perception=None,
@@ -104,6 +111,7 @@ def initial_state(model: PDiTForMultiTask, task: str, num_envs: int, target_retu
         return_to_go=_per_env(target_return, num_envs, device),
         steps=torch.zeros(num_envs, dtype=torch.int64, device=device),
         use_cache=use_cache,
+        precision=precision,
     )
 
 
@@ -174,8 +182,8 @@ def act(model: PDiTForMultiTask, task: str, observations: Mapping[str, Any], sta
         raise ValueError("the model has no tokenizer attached (load it with from_pretrained or build_model)")
     spec = _action_spec(model, task)
     K = model.config.context_length
-    with torch.no_grad():
-        device = state.mask.device
+    device = state.mask.device
+    with torch.no_grad(), autocast(state.precision, device):
         tokens = {k: v.to(device) for k, v in model.tokenizer.tokenize(task, observations).items()}
         return_to_go = state.return_to_go
         if rewards is not None:
@@ -190,7 +198,7 @@ def act(model: PDiTForMultiTask, task: str, observations: Mapping[str, Any], sta
         )
         perception = observations_window = None
         if state.use_cache:
-            new = model.perceive(task, {k: v[:, None] for k, v in tokens.items()})[:, 0]
+            new = model.perceive(task, trim_unused_words({k: v[:, None] for k, v in tokens.items()}))[:, 0]
             perception = _push(state.perception, new, K)
             predictions = model.predict_from_perception(task, perception, **window)
         else:
@@ -212,6 +220,7 @@ def act(model: PDiTForMultiTask, task: str, observations: Mapping[str, Any], sta
         return_to_go=return_to_go,
         steps=state.steps + 1,
         use_cache=state.use_cache,
+        precision=state.precision,
     )
     return chosen.cpu().numpy(), next_state
 

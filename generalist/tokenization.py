@@ -406,6 +406,22 @@ class UnifiedTokenizer:
         return cls(tasks, **settings)
 
 
+def trim_unused_words(observations: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Drop the mission word slots that no mission of this batch uses (BabyAI only).
+
+    Missions are padded to `max_mission_words` (32) but BabyAI's are 4 to 14 words long, so up to
+    half of each grid observation's perceiving tokens would be padding. The model masks padded
+    words, so the result is the same, only cheaper. This runs where the batch is made (the
+    collator, the rollout), on the host, so the model's forward pass has no data-dependent shape.
+    """
+    if "mission_mask" not in observations:
+        return dict(observations)
+    used = observations["mission_mask"].reshape(-1, observations["mission_mask"].shape[-1]).any(0)
+    n_words = int(used.nonzero().max()) + 1 if bool(used.any()) else 0
+    return {**observations, "mission": observations["mission"][..., :n_words],
+            "mission_mask": observations["mission_mask"][..., :n_words]}
+
+
 def _load_vocabulary(path: Path) -> list[str]:
     with open(path, encoding="utf-8") as fh:
         return list(json.load(fh)["words"])

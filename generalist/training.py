@@ -84,7 +84,8 @@ def train(recipe: dict[str, Any]) -> Path:
     if accelerator.is_main_process and recipe["logging"]["tracker"]:
         accelerator.init_trackers("tensorboard", config=_flat(recipe))
 
-    config = accelerator.unwrap_model(model).config
+    unwrapped = accelerator.unwrap_model(model)
+    config = unwrapped.config
     fraction = recipe["heldout_fraction"]
     training_episodes = {t: heldout_split(table.num_episodes, fraction)[0] for t, table in tables.items()} if fraction else None
     sampler = WindowSampler(tables, config.context_length, run["batch_size"], weights=weights,
@@ -103,10 +104,12 @@ def train(recipe: dict[str, Any]) -> Path:
     for step in progress:
         task_losses: dict[str, list[float]] = {}
         for _ in range(run["grad_accum"]):
-            batch = batch_to_device(next(batches), accelerator.device)
+            batch = next(batches)
+            unwrapped.check_batch(batch)  # on the host, once: the forward pass then skips it
+            batch = batch_to_device(batch, accelerator.device)
             first_digest = first_digest or tensor_digest(batch)
             with accelerator.accumulate(model):
-                output = model(batch)
+                output = model(batch, check_inputs=False)
                 accelerator.backward(output.loss)
                 if accelerator.sync_gradients:
                     accelerator.clip_grad_norm_(model.parameters(), opt["grad_clip"])

@@ -10,7 +10,7 @@ import torch
 
 from generalist.envs import make_env
 from generalist.tasks import get_task
-from generalist.tokenization import UnifiedTokenizer
+from generalist.tokenization import UnifiedTokenizer, trim_unused_words
 
 # One intra-op thread: the suite's small ops are dominated by thread hand-offs, and with other
 # processes on the 2 cores (env workers, a second rank) two threads run several times slower.
@@ -52,9 +52,11 @@ def make_tokenizer(tasks=DOMAIN_TASKS) -> UnifiedTokenizer:
     return tokenizer
 
 
-def task_batch(tokenizer: UnifiedTokenizer, task_name: str, b: int = 2, K: int = 4, pad_first: int = 1) -> dict:
+def task_batch(tokenizer: UnifiedTokenizer, task_name: str, b: int = 2, K: int = 4, pad_first: int = 1,
+               trim: bool = True) -> dict:
     """A sub-batch of `b` windows of `K` real timesteps; the first window is left-padded by
-    `pad_first` timesteps (as at an episode start)."""
+    `pad_first` timesteps (as at an episode start). Unused mission slots are dropped, as the
+    collator does, unless `trim=False`."""
     trajectory = real_trajectory(task_name, b * K)
     obs = trajectory["observations"]
     reshaped = {k: (np.asarray(v, dtype=object).reshape(b, K).tolist() if k == "mission"
@@ -67,7 +69,7 @@ def task_batch(tokenizer: UnifiedTokenizer, task_name: str, b: int = 2, K: int =
     mask[0, :pad_first] = False
     rewards = torch.tensor(trajectory["rewards"]).reshape(b, K)
     return {
-        "observations": tokenizer.tokenize(task_name, reshaped),
+        "observations": (trim_unused_words if trim else dict)(tokenizer.tokenize(task_name, reshaped)),
         "actions": actions.long() if not actions.is_floating_point() else actions,
         "returns_to_go": rewards.flip(-1).cumsum(-1).flip(-1) + 1.0,
         "timesteps": torch.arange(K).repeat(b, 1),

@@ -232,3 +232,41 @@ def test_config_rejects_bad_fields():
         PDiTConfig(perceiver_width=30, perceiver_heads=4)
     with pytest.raises(ValueError, match="empty"):
         PDiTForMultiTask(PDiTConfig(tasks=[]))
+
+
+@pytest.mark.parametrize("variant", ["pdit", "no_decider", "dt", "gato"])
+def test_trimmed_mission_slots_give_the_same_predictions(tokenizer, variant):
+    """The collator drops word slots no mission uses (tokenization.trim_unused_words); with
+    missions of two lengths in one batch the key-padding mask must hide the shorter one's pads."""
+    from generalist.tokenization import trim_unused_words
+
+    model = tiny(tokenizer, variant)
+    sub = task_batch(tokenizer, "babyai/goto-redball", b=2, K=K, trim=False)
+    obs = sub["observations"]
+    length = int(obs["mission_mask"][0, 0].sum())
+    obs["mission"][1, :, length - 1] = 0  # row 1's mission is one word shorter
+    obs["mission_mask"][1, :, length - 1] = False
+    full = model({"babyai/goto-redball": sub}, return_loss=False).predictions["babyai/goto-redball"]
+    trimmed_obs = trim_unused_words(obs)
+    assert trimmed_obs["mission"].shape[-1] == length < obs["mission"].shape[-1]
+    trimmed = model({"babyai/goto-redball": {**sub, "observations": trimmed_obs}},
+                    return_loss=False).predictions["babyai/goto-redball"]
+    torch.testing.assert_close(trimmed, full)
+
+
+def test_bf16_autocast_trains_and_predicts_like_fp32(tokenizer):
+    model = tiny(tokenizer).train()
+    batch = mixed_batch(tokenizer, b=2, K=K)
+    model.eval()
+    reference = model(batch).predictions
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = model(batch)
+    for task in DOMAIN_TASKS:
+        assert out.predictions[task].dtype == torch.float32  # heads return fp32 under autocast
+        assert not torch.equal(out.predictions[task], reference[task])  # bf16 maths really ran
+        torch.testing.assert_close(out.predictions[task], reference[task], atol=0.05, rtol=0.05)
+    model.train()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        loss = model(batch).loss
+    loss.backward()
+    assert torch.isfinite(loss) and all(p.grad.dtype == torch.float32 for p in model.parameters() if p.grad is not None)

@@ -31,13 +31,13 @@ def tiny(tokenizer, variant: str = "pdit"):
                        context_length=K).eval()
 
 
-def play(model, task: str, steps: int, use_caches: tuple[bool, ...], seed: int = 0):
+def play(model, task: str, steps: int, use_caches: tuple[bool, ...], seed: int = 0, precision: str = "fp32"):
     """Drive NUM_ENVS real environments with the first path's actions while every path in
     `use_caches` chooses actions from the same observations; returns their actions per step and
     the number of episodes that ended."""
     env = make_vec_env(task, NUM_ENVS, vectorization="sync")
     observations, _ = env.reset(seed=seed)
-    states = [rollout.initial_state(model, task, NUM_ENVS, 1.0, c) for c in use_caches]
+    states = [rollout.initial_state(model, task, NUM_ENVS, 1.0, c, precision) for c in use_caches]
     chosen: list[list[np.ndarray]] = [[] for _ in use_caches]
     rewards, ended = None, 0
     for _ in range(steps):
@@ -74,6 +74,19 @@ def test_cached_rollout_acts_like_full_recomputation(tokenizer, task, variant):
             np.testing.assert_array_equal(a, b)
         else:
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-5)
+
+
+@pytest.mark.parametrize("task", DOMAIN_TASKS)
+def test_cached_rollout_acts_like_full_recomputation_in_bf16(tokenizer, task):
+    """bf16 autocast rounds differently from fp32, but the cache must not change a single action:
+    the cached and the recomputed path run the same bf16 maths on the same observation."""
+    model = tiny(tokenizer)
+    (cached, uncached), _ = play(model, task, STEPS[task], (True, False), precision="bf16")
+    (fp32,), _ = play(model, task, STEPS[task], (True,))
+    for a, b in zip(cached, uncached):
+        np.testing.assert_array_equal(a, b)
+    if cached[0].dtype != np.int64:  # continuous actions show the rounding: bf16 was really applied
+        assert any(not np.array_equal(a, b) for a, b in zip(cached, fp32))
 
 
 @pytest.mark.parametrize("variant", ["no_decider", "gato"])

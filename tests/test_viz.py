@@ -12,6 +12,7 @@ from generalist import viz
 from generalist.data import make_episode, save_episodes
 from generalist.factory import build_model
 from generalist.tasks import get_task
+from generalist.tokenization import trim_unused_words
 
 from conftest import DOMAIN_TASKS, mixed_batch, real_trajectory, task_batch
 
@@ -32,7 +33,7 @@ def two_missions(tokenizer) -> dict:
     trajectory = real_trajectory(BABYAI, 2 * K)["observations"]
     raw = {"image": trajectory["image"].reshape(2, K, 7, 7, 3), "direction": trajectory["direction"].reshape(2, K),
            "mission": [[SHORT] * K, [LONG] * K]}
-    return {**sub, "observations": tokenizer.tokenize(BABYAI, raw)}
+    return {**sub, "observations": trim_unused_words(tokenizer.tokenize(BABYAI, raw))}  # as the collator does
 
 
 def test_perceiver_rows_sum_to_one_and_skip_padded_mission_words(tokenizer):

@@ -12,11 +12,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from generalist.tokenization import UnifiedTokenizer
+from generalist.tokenization import UnifiedTokenizer, trim_unused_words
 
 
 class WindowCollator:
-    """Tokenizes observations and converts the rest to tensors with the contract's dtypes."""
+    """Tokenizes observations (mission slots no window uses dropped) and converts the rest to
+    tensors with the contract's dtypes."""
 
     def __init__(self, tokenizer: UnifiedTokenizer) -> None:
         self.tokenizer = tokenizer
@@ -26,7 +27,7 @@ class WindowCollator:
         for task, w in windows.items():
             discrete = self.tokenizer.tasks[task].action_space.kind == "discrete"
             batch[task] = {
-                "observations": self.tokenizer.tokenize(task, w["observations"]),
+                "observations": trim_unused_words(self.tokenizer.tokenize(task, w["observations"])),
                 "actions": torch.from_numpy(np.asarray(w["actions"], np.int64 if discrete else np.float32)),
                 "returns_to_go": torch.from_numpy(np.asarray(w["returns_to_go"], np.float32)),
                 "timesteps": torch.from_numpy(np.asarray(w["timesteps"], np.int64)),
