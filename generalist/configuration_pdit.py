@@ -6,9 +6,17 @@ and maximum timestep even when the task cards have changed since it was trained.
 """
 from __future__ import annotations
 
+import dataclasses
+import difflib
+import functools
+import json
+from collections.abc import Callable, Collection, Mapping
 from typing import Any
 
 from transformers import PretrainedConfig
+
+from . import checks
+from .errors import InvalidTypeError, InvalidValueError, UnknownNameError
 
 VARIANTS = ("pdit", "vanilla", "no_dense", "no_perceiver", "no_decider", "dt", "gato")
 LAYOUTS = ("rtg-obs-act", "obs-act", "obs")
@@ -27,6 +35,90 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 _TASK_KEYS = ("name", "domain", "tokens", "action", "return_scale", "max_timestep")
+
+
+def _task_table(value: Any) -> str | None:
+    ok = value is None or isinstance(value, list) and all(isinstance(t, Mapping) for t in value)
+    return None if ok else "a list of task mappings"
+
+
+#: Every PDiTConfig field and what it must hold (a check returns None, or what was expected).
+FIELDS: dict[str, Callable[[Any], str | None]] = {
+    "variant": checks.one_of(VARIANTS),
+    "tasks": _task_table,
+    "perceiver_width": checks.integer(1),
+    "decider_width": checks.integer(1),
+    "n_layers": checks.integer(1),
+    "perceiver_heads": checks.integer(1),
+    "decider_heads": checks.integer(1),
+    "mlp_ratio": checks.integer(1),
+    "dropout": checks.number(0.0, 1.0, high_open=True),
+    "context_length": checks.integer(1),
+    "layout": checks.one_of(LAYOUTS),
+    "carry": checks.one_of(CARRY_MODES),
+    "timestep_encoding": checks.one_of(TIMESTEP_ENCODINGS),
+    "head_width": checks.optional(checks.integer(1)),
+    "task_embedding": checks.boolean,
+    "task_loss_weights": checks.optional(checks.mapping_of(checks.number(0.0))),
+}
+
+#: Keyword arguments PretrainedConfig itself handles (or that older transformers releases wrote into
+#: config.json, such as torch_dtype or use_bfloat16): accepted and passed on, never "unknown".
+_LEGACY_BASE_KEYS = frozenset({
+    "model_type", "torch_dtype", "num_labels", "name_or_path", "_name_or_path", "_commit_hash",
+    "output_attentions", "attn_implementation", "experts_implementation", "per_layer_config",
+    "_attn_implementation", "_attn_implementation_internal", "_experts_implementation",
+    "_experts_implementation_internal", "use_return_dict", "torchscript", "use_bfloat16", "tf_legacy_loss",
+    "pruned_heads", "tie_word_embeddings", "is_decoder", "add_cross_attention", "tie_encoder_decoder",
+    "cross_attention_hidden_size", "finetuning_task", "tokenizer_class", "prefix", "bos_token_id",
+    "pad_token_id", "eos_token_id", "sep_token_id", "decoder_start_token_id", "task_specific_params",
+    "rope_scaling", "rope_theta", "rope_parameters",
+})
+
+
+@functools.lru_cache(maxsize=1)
+def base_config_keys() -> frozenset[str]:
+    """The keyword arguments that belong to PretrainedConfig rather than to PDiT."""
+    keys = set(_LEGACY_BASE_KEYS) | set(PretrainedConfig().to_dict())
+    if dataclasses.is_dataclass(PretrainedConfig):
+        keys |= {f.name for f in dataclasses.fields(PretrainedConfig)}
+    try:  # generation parameters, which PretrainedConfig drops from old config files
+        from transformers import GenerationConfig
+        keys |= set(GenerationConfig._get_default_generation_params())
+    except (ImportError, AttributeError):
+        pass
+    return frozenset(keys)
+
+
+def check_fields(values: Mapping[str, Any], label: Callable[[str], str] = "PDiTConfig.{}".format,
+                 allowed: Collection[str] | None = None) -> None:
+    """Refuse a name that is not a PDiTConfig field (naming the closest one) and a value of the
+    wrong type or out of range. `label` names a field in messages (`PDiTConfig.n_layers` in Python,
+    `recipe key 'model.n_layers'` for a recipe); `allowed` narrows the accepted names.
+
+    PDiTConfig.__init__, recipes (`model.*`) and `generalist ppo|cql --config` all go through here,
+    so a typo is refused the same way wherever a config is written.
+    """
+    names = list(FIELDS if allowed is None else allowed)
+    for field, value in values.items():
+        if field not in names:
+            close = difflib.get_close_matches(field, names, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise UnknownNameError(f"{label(field)} is not a PDiT model field{hint} (fields: {', '.join(sorted(names))})")
+        checks.require(value, FIELDS[field], label(field))
+
+
+def parse_config_json(text: str) -> dict[str, Any]:
+    """The `--config` flag of `generalist ppo|cql`: a JSON object of PDiTConfig fields, checked
+    like any config (the task table is built from the task, so it cannot be given here)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise InvalidValueError(f"not valid JSON ({error}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise InvalidTypeError(f"must be a JSON object of PDiTConfig fields, got {text!r}")
+    check_fields(value, allowed=[f for f in FIELDS if f not in ("tasks", "task_loss_weights")])
+    return value
 
 
 class PDiTConfig(PretrainedConfig):
@@ -78,6 +170,10 @@ class PDiTConfig(PretrainedConfig):
         task_loss_weights: dict[str, float] | None = None,
         **kwargs: Any,
     ) -> None:
+        check_fields({k: v for k, v in locals().items() if k in FIELDS})
+        unknown = sorted(set(kwargs) - base_config_keys())
+        if unknown:
+            check_fields({unknown[0]: kwargs[unknown[0]]})  # raises, naming the field and the closest one
         self.variant = variant
         self.tasks = [dict(t) for t in (tasks or [])]
         self.perceiver_width = perceiver_width
@@ -101,7 +197,7 @@ class PDiTConfig(PretrainedConfig):
     def from_preset(cls, preset: str, tasks: list[dict[str, Any]], **overrides: Any) -> "PDiTConfig":
         """Build a config from a named size preset (`tiny`, `small`, `paper`) plus overrides."""
         if preset not in PRESETS:
-            raise ValueError(f"unknown preset {preset!r}; expected one of {sorted(PRESETS)}")
+            raise InvalidValueError(f"unknown preset {preset!r}; expected one of {sorted(PRESETS)}")
         return cls(tasks=tasks, **{**PRESETS[preset], **overrides})
 
     @property
@@ -125,29 +221,29 @@ class PDiTConfig(PretrainedConfig):
     def _check(self) -> None:
         def choice(field: str, value: str, allowed: tuple[str, ...]) -> None:
             if value not in allowed:
-                raise ValueError(f"PDiTConfig.{field}={value!r}; expected one of {allowed}")
+                raise InvalidValueError(f"PDiTConfig.{field}={value!r}; expected one of {allowed}")
 
-        choice("variant", self.variant, VARIANTS)
-        choice("layout", self.layout, LAYOUTS)
-        choice("carry", self.carry, CARRY_MODES)
-        choice("timestep_encoding", self.timestep_encoding, TIMESTEP_ENCODINGS)
         for width, heads, name in ((self.perceiver_width, self.perceiver_heads, "perceiver"),
                                    (self.decider_width, self.decider_heads, "decider")):
             if width % heads:
-                raise ValueError(f"PDiTConfig.{name}_width={width} is not divisible by "
+                raise InvalidValueError(f"PDiTConfig.{name}_width={width} is not divisible by "
                                  f"{name}_heads={heads}")
         names = set()
         for task in self.tasks:
             missing = [k for k in _TASK_KEYS if k not in task]
             if missing:
-                raise ValueError(f"PDiTConfig.tasks entry {task.get('name', '?')!r} lacks {missing}")
+                raise InvalidValueError(f"PDiTConfig.tasks entry {task.get('name', '?')!r} lacks {missing}")
             if task["name"] in names:
-                raise ValueError(f"PDiTConfig.tasks lists {task['name']!r} twice")
+                raise InvalidValueError(f"PDiTConfig.tasks lists {task['name']!r} twice")
             names.add(task["name"])
             if task.get("layout") is not None:
                 choice(f"tasks[{task['name']!r}].layout", task["layout"], LAYOUTS)
         grid_specs = {tuple(sorted((k, v) for k, v in t["tokens"].items() if k != "n_words"))
                       for t in self.tasks if t["tokens"]["modality"] == "grid"}
         if len(grid_specs) > 1:
-            raise ValueError("all BabyAI (grid) tasks of one model must share one token spec "
+            raise InvalidValueError("all BabyAI (grid) tasks of one model must share one token spec "
                              f"(vocabulary and grid mode); got {grid_specs}")
+        strangers = sorted(set(self.task_loss_weights) - set(names))
+        if strangers:
+            raise UnknownNameError(f"PDiTConfig.task_loss_weights names {strangers}, which are not tasks of this model "
+                                   f"{sorted(names)}")

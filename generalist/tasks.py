@@ -23,6 +23,7 @@ import numpy as np
 import yaml
 
 from generalist._specs import spec_dir
+from generalist.errors import InvalidValueError, MissingFileError, UnknownNameError
 
 #: The modality of each domain's observations (docs/architecture.md, "Raw observations").
 DOMAIN_MODALITY: dict[str, str] = {"atari": "image", "mujoco": "state", "babyai": "grid"}
@@ -40,11 +41,11 @@ class _Fields:
     def __init__(self, data: Any, source: str, prefix: str = "") -> None:
         if not isinstance(data, Mapping):
             where = prefix.rstrip(".") or "the card"
-            raise ValueError(f"{source}: {where} must be a mapping, got {type(data).__name__}")
+            raise InvalidValueError(f"{source}: {where} must be a mapping, got {type(data).__name__}")
         self.data, self.source, self.prefix, self.read = data, source, prefix, set()
 
-    def error(self, field: str, message: str) -> ValueError:
-        return ValueError(f"{self.source}: field '{self.prefix}{field}' {message}")
+    def error(self, field: str, message: str) -> InvalidValueError:
+        return InvalidValueError(f"{self.source}: field '{self.prefix}{field}' {message}")
 
     def get(self, field: str, kind: type | tuple[type, ...], default: Any = _MISSING) -> Any:
         self.read.add(field)
@@ -72,7 +73,7 @@ class _Fields:
     def done(self) -> None:
         unknown = sorted(set(self.data) - self.read)
         if unknown:
-            raise ValueError(f"{self.source}: unknown field(s) {[self.prefix + u for u in unknown]}")
+            raise InvalidValueError(f"{self.source}: unknown field(s) {[self.prefix + u for u in unknown]}")
 
 
 def _as_numpy(values: Any) -> np.ndarray:
@@ -132,21 +133,21 @@ class ActionSpec:
         a = _as_numpy(actions)
         if self.kind == "discrete":
             if not np.issubdtype(a.dtype, np.integer):
-                raise ValueError(f"{task}: field 'actions' must hold integers in [0, {self.n}), got dtype {a.dtype}")
+                raise InvalidValueError(f"{task}: field 'actions' must hold integers in [0, {self.n}), got dtype {a.dtype}")
             if a.size and (a.min() < 0 or a.max() >= self.n):
-                raise ValueError(
+                raise InvalidValueError(
                     f"{task}: field 'actions' must hold integers in [0, {self.n}), got values in [{a.min()}, {a.max()}]"
                 )
             return
         if not np.issubdtype(a.dtype, np.floating) or a.ndim == 0 or a.shape[-1] != self.dim:
-            raise ValueError(
+            raise InvalidValueError(
                 f"{task}: field 'actions' must be floats of shape [..., {self.dim}], got {a.dtype} {list(a.shape)}"
             )
         low, high = np.asarray(self.low), np.asarray(self.high)
         bad = ~np.isfinite(a) | (a < low) | (a > high)
         if bad.any():
             index = tuple(int(i) for i in np.argwhere(bad)[0])
-            raise ValueError(
+            raise InvalidValueError(
                 f"{task}: field 'actions' must lie in [{list(self.low)}, {list(self.high)}] and be finite; "
                 f"index {index} holds {a[index]}"
             )
@@ -258,7 +259,7 @@ class TaskSpec:
         key = "human" if self.domain == "atari" else "expert"
         reference = getattr(self.references, key)
         if reference is None:
-            raise ValueError(f"{self.name}: references.{key} is needed for a normalised score and is missing")
+            raise InvalidValueError(f"{self.name}: references.{key} is needed for a normalised score and is missing")
         score = 100.0 * (np.asarray(ret, dtype=np.float64) - self.references.random) / (reference - self.references.random)
         return float(score) if score.ndim == 0 else score
 
@@ -358,7 +359,7 @@ def _registry() -> dict[str, TaskSpec]:
             spec = TaskSpec.from_dict(_load_yaml(path), source=str(path))
             expected = f"{domain}/{path.stem}"
             if spec.name != expected:
-                raise ValueError(f"{path}: field 'name' must be {expected!r} (the card's path), got {spec.name!r}")
+                raise InvalidValueError(f"{path}: field 'name' must be {expected!r} (the card's path), got {spec.name!r}")
             tasks[spec.name] = spec
     return tasks
 
@@ -366,7 +367,7 @@ def _registry() -> dict[str, TaskSpec]:
 def list_tasks(domain: str | None = None) -> list[str]:
     """Sorted names of every task card, optionally of one domain."""
     if domain is not None and domain not in DOMAIN_MODALITY:
-        raise ValueError(f"unknown domain {domain!r}; expected one of {sorted(DOMAIN_MODALITY)}")
+        raise InvalidValueError(f"unknown domain {domain!r}; expected one of {sorted(DOMAIN_MODALITY)}")
     return sorted(n for n, t in _registry().items() if domain is None or t.domain == domain)
 
 
@@ -377,7 +378,7 @@ def get_task(name: str | TaskSpec) -> TaskSpec:
     try:
         return _registry()[name]
     except KeyError:
-        raise KeyError(f"unknown task {name!r}; known tasks: {', '.join(list_tasks())}") from None
+        raise UnknownNameError(f"unknown task {name!r}; known tasks: {', '.join(list_tasks())}") from None
 
 
 def list_mixtures() -> list[str]:
@@ -395,10 +396,10 @@ def load_mixture(name_or_path: str | Path) -> dict[str, float]:
     path = Path(name_or_path)
     if not path.is_file():
         if path.suffix in (".yaml", ".yml") or path.name != str(name_or_path):
-            raise FileNotFoundError(f"mixture file {str(name_or_path)!r} does not exist")
+            raise MissingFileError(f"mixture file {str(name_or_path)!r} does not exist")
         path = spec_dir("tasks") / "mixtures" / f"{name_or_path}.yaml"
         if not path.is_file():
-            raise KeyError(f"unknown mixture {str(name_or_path)!r}; known mixtures: {', '.join(list_mixtures())}")
+            raise UnknownNameError(f"unknown mixture {str(name_or_path)!r}; known mixtures: {', '.join(list_mixtures())}")
     f = _Fields(_load_yaml(path), str(path))
     f.get("name", str)
     weights = f.sub("tasks")

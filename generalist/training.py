@@ -10,12 +10,21 @@ runs the loop; the helpers below it do one thing each. Run it as
 Exact resume comes from three facts: the sampler's batch i is a pure function of (seed, rank, i),
 so the data position is just the step; Accelerate's state holds the weights, optimiser, scheduler
 and every process's RNG; and checkpoints are written atomically, so the last one is whole.
+
+A resumed run must be the run that was started: its recipe is compared with the saved
+recipe.yaml, and any difference is refused (`ChangedRecipeError`, listing each changed key) unless
+`allow_recipe_change` / `--allow-recipe-change` is given; then the changes are logged, applied
+(optimiser settings included: the checkpoint's lr, betas and weight decay are replaced), appended
+to recipe_changes.jsonl and recipe.yaml is rewritten. Changes to `model`, `tokenizer` or the
+mixture's task set are refused even then: the checkpoint's weights cannot take them.
 """
 from __future__ import annotations
 
 import argparse
+import errno
 import hashlib
 import json
+import logging
 import math
 import shutil
 import time
@@ -33,17 +42,24 @@ from .data import EpisodeTable, WindowCollator, WindowDataset, WindowSampler, ba
 from .factory import build_model
 from .io import atomic_directory, atomic_write_text
 from .modeling_pdit import PDiTForMultiTask
-from .recipes import dataset_quality, load_recipe, mixture_weights
+from .errors import ChangedRecipeError
+from .recipes import dataset_quality, load_recipe, mixture_weights, recipe_changes, structural_changes, validate_recipe
 from .tasks import get_task
 from .tokenization import UnifiedTokenizer
 
 CHECKPOINT_PREFIX = "step-"
+logger = logging.getLogger(__name__)
 
 
-def train(recipe: dict[str, Any]) -> Path:
-    """Run (or resume) the recipe; returns the directory of the final Hugging Face checkpoint."""
+def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
+    """Run (or resume) the recipe; returns the directory of the final Hugging Face checkpoint.
+
+    Resuming with a recipe other than the saved one raises ChangedRecipeError unless
+    `allow_recipe_change` (see the module docstring)."""
+    validate_recipe(recipe)
     opt, run = recipe["optimizer"], recipe["training"]
     out = Path(recipe["output_dir"])
+    changes = check_resumed_recipe(out, recipe, allow_recipe_change)
     if run["threads"]:
         torch.set_num_threads(int(run["threads"]))
     accelerator = Accelerator(
@@ -78,6 +94,10 @@ def train(recipe: dict[str, Any]) -> Path:
         start_step = state["step"]
         best_score = -math.inf if state["best_score"] is None else state["best_score"]
         accelerator.print(f"resumed from {resume_from} at step {start_step}")
+        if changes:
+            apply_optimizer_settings(optimizer, scheduler, opt)
+            if accelerator.is_main_process:
+                record_recipe_change(out, recipe, changes, start_step)
     elif accelerator.is_main_process:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "recipe.yaml", yaml.safe_dump(recipe, sort_keys=False))
@@ -276,6 +296,57 @@ def evaluate_for_card(accelerator: Accelerator, model: torch.nn.Module, recipe: 
     return _evaluate(accelerator, model, recipe) if accelerator.is_main_process else None
 
 
+def check_resumed_recipe(out: Path, recipe: dict[str, Any], allow_change: bool) -> dict[str, tuple[Any, Any]]:
+    """The differences between `recipe` and the recipe.yaml of the run to be resumed in `out`
+    (none when there is nothing to resume); refused unless `allow_change`, and always for `model`,
+    `tokenizer` and the task set, which the checkpoint's weights fix."""
+    saved_path = out / "recipe.yaml"
+    if latest_checkpoint(out) is None or not saved_path.is_file():
+        return {}
+    saved = yaml.safe_load(saved_path.read_text(encoding="utf-8")) or {}
+    changes = recipe_changes(saved, recipe)
+    if not changes:
+        return changes
+    listing = "\n  ".join(f"{key}: {old!r} -> {new!r}" for key, (old, new) in changes.items())
+    fixed = structural_changes(changes)
+    if fixed:
+        raise ChangedRecipeError(
+            f"cannot resume {out}: its checkpoint was trained with another {', '.join(fixed)} (the weights and "
+            f"tokenizer fix them); use a new output directory. Changes:\n  {listing}")
+    if not allow_change:
+        raise ChangedRecipeError(
+            f"cannot resume {out} with a changed recipe (saved in {saved_path}); pass --allow-recipe-change "
+            f"(train(..., allow_recipe_change=True)) to resume with the new values, or use a new output "
+            f"directory. Changes:\n  {listing}")
+    logger.warning("resuming %s with a changed recipe:\n  %s", out, listing)
+    return changes
+
+
+def record_recipe_change(out: Path, recipe: dict[str, Any], changes: dict[str, tuple[Any, Any]], step: int) -> None:
+    """Append the accepted changes to recipe_changes.jsonl and make recipe.yaml the recipe now in use."""
+    row = {"step": step, "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+           "changes": {key: {"saved": old, "new": new} for key, (old, new) in changes.items()}}
+    with open(out / "recipe_changes.jsonl", "a", encoding="utf-8") as handle:
+        handle.write(json.dumps(row, default=str) + "\n")
+    atomic_write_text(out / "recipe.yaml", yaml.safe_dump(recipe, sort_keys=False))
+
+
+def apply_optimizer_settings(optimizer: torch.optim.Optimizer, scheduler: Any, opt: dict[str, Any]) -> None:
+    """Put the recipe's lr, betas and weight decay into an optimiser and schedule just loaded from a
+    checkpoint (which carry the old ones); the schedule's shape (warm-up, cosine) comes from the
+    recipe already, since its factor function is rebuilt, not loaded."""
+    inner = getattr(scheduler, "scheduler", scheduler)  # Accelerate wraps the LambdaLR
+    groups = optimizer.param_groups
+    inner.base_lrs = [float(opt["lr"])] * len(groups)
+    for index, (group, factor) in enumerate(zip(groups, inner.lr_lambdas)):
+        group["initial_lr"] = float(opt["lr"])
+        group["lr"] = float(opt["lr"]) * factor(inner.last_epoch)
+        group["betas"] = tuple(opt["betas"])
+        if index == 0:  # the decayed group (make_optimizer)
+            group["weight_decay"] = opt["weight_decay"]
+    inner._last_lr = [group["lr"] for group in groups]
+
+
 def latest_checkpoint(out: Path) -> Path | None:
     """The newest complete checkpoint under out/checkpoints (incomplete ones never get a name)."""
     found = sorted((out / "checkpoints").glob(f"{CHECKPOINT_PREFIX}*")) if (out / "checkpoints").is_dir() else []
@@ -335,8 +406,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a recipe value, e.g. --set training.steps=200 (repeatable)")
     parser.add_argument("--output-dir", default=None, help="where checkpoints and logs go (recipe output_dir)")
+    parser.add_argument("--allow-recipe-change", action="store_true",
+                        help="resume a run whose recipe differs from its saved recipe.yaml (logged and recorded)")
     args = parser.parse_args(argv)
     overrides = args.overrides + ([f"output_dir={args.output_dir}"] if args.output_dir else [])
-    final = train(load_recipe(args.recipe, overrides))
+    final = train(load_recipe(args.recipe, overrides), allow_recipe_change=args.allow_recipe_change)
     print(f"final checkpoint: {final}")
     return 0

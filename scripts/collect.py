@@ -4,7 +4,7 @@ A thin entry point; the same program is `generalist collect` (generalist.data.co
 """
 import sys
 
-from generalist.data.collect import main
+from generalist.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["collect", *sys.argv[1:]]))  # user errors: one line, status 2

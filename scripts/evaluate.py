@@ -6,7 +6,7 @@ See `generalist.evaluation` for what is written and the choices behind it.
 """
 import sys
 
-from generalist.evaluation import main
+from generalist.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["evaluate", *sys.argv[1:]]))  # user errors: one line, status 2

@@ -4,7 +4,7 @@ Also runs under `accelerate launch` and `torchrun`; see generalist/training.py.
 """
 import sys
 
-from generalist.training import main
+from generalist.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["train", *sys.argv[1:]]))  # user errors: one line, status 2

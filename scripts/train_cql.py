@@ -4,7 +4,7 @@ See generalist/integrations/cql.py and docs/online_offline.md.
 """
 import sys
 
-from generalist.integrations.cql import main
+from generalist.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["cql", *sys.argv[1:]]))  # user errors: one line, status 2

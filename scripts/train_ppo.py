@@ -4,7 +4,7 @@ See generalist/integrations/ppo.py and docs/online_offline.md.
 """
 import sys
 
-from generalist.integrations.ppo import main
+from generalist.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["ppo", *sys.argv[1:]]))  # user errors: one line, status 2

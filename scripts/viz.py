@@ -3,7 +3,7 @@
 """
 import sys
 
-from generalist.viz import main
+from generalist.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["viz", *sys.argv[1:]]))  # user errors: one line, status 2

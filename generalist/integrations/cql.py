@@ -45,6 +45,8 @@ from torchrl.data import Bounded
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import CQLLoss, SoftUpdate
 
+from generalist import checks
+from generalist.configuration_pdit import parse_config_json
 from generalist.data import load_episodes
 from generalist.integrations.harness import evaluate_checkpoint, evaluate_policy
 from generalist.integrations.trunk import PDiTTrunk, build_trunk_model
@@ -349,7 +351,7 @@ def run(settings: CQLSettings, out: str | Path, eval_episodes: int | None = None
 
 def build_parser() -> argparse.ArgumentParser:
     d = CQLSettings()
-    p = argparse.ArgumentParser(prog="train_cql", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog="generalist cql", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--task", default=d.task)
     p.add_argument("--quality", default=d.quality, help="dataset quality under $GENERALIST_HOME")
@@ -363,7 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--" + name.replace("_", "-"), type=float, default=getattr(d, name))
     p.add_argument("--hidden", type=int, nargs="+", default=list(d.hidden), help="critic (and MLP actor) widths")
     p.add_argument("--preset", default=d.preset, help="PDiT size preset")
-    p.add_argument("--config", default="{}", help="further PDiTConfig fields as JSON")
+    p.add_argument("--config", default={}, type=checks.argument(parse_config_json), help="further PDiTConfig fields as JSON")
     p.add_argument("--max-minutes", type=float, help="stop training after this wall-clock time (then evaluate)")
     p.add_argument("--eval-episodes", type=int, help="evaluation episodes (default: the card's; 0: none)")
     p.add_argument("--eval-envs", type=int, default=10)
@@ -382,7 +384,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                            batch_size=args.batch_size, actor_lr=args.actor_lr, critic_lr=args.critic_lr,
                            alpha_lr=args.alpha_lr, gamma=args.gamma, tau=args.tau,
                            conservative_weight=args.conservative_weight, n_action_samples=args.n_action_samples,
-                           hidden=tuple(args.hidden), preset=args.preset, overrides=json.loads(args.config),
+                           hidden=tuple(args.hidden), preset=args.preset, overrides=args.config,
                            max_seconds=None if args.max_minutes is None else 60 * args.max_minutes)
     record = run(settings, args.out, args.eval_episodes, args.eval_envs, args.eval_max_steps)
     summary = record.get("evaluation", {}).get("summary", {})

@@ -34,6 +34,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
+from generalist import checks
+from generalist.configuration_pdit import parse_config_json
 from generalist.integrations.harness import evaluate_checkpoint, has_card
 from generalist.integrations.sb3 import (
     EXTRACTORS,
@@ -213,7 +215,7 @@ def plot_runs(run_dirs: Sequence[str | Path], path: str | Path, title: str | Non
 
 def build_parser() -> argparse.ArgumentParser:
     defaults = PPOSettings(task="")
-    p = argparse.ArgumentParser(prog="train_ppo", description=__doc__.split("\n\n")[0],
+    p = argparse.ArgumentParser(prog="generalist ppo", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--task", help="a task card (atari/pong) or a gymnasium id (CartPole-v1)")
     p.add_argument("--extractor", choices=EXTRACTORS, default=defaults.extractor)
@@ -228,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-stack", type=int, help="stack depth (default 4 for Atari, 1 otherwise)")
     p.add_argument("--preset", default=defaults.preset, help="PDiT size preset (tiny, small, paper)")
     p.add_argument("--patch-size", type=int, default=defaults.patch_size, choices=(6, 12, 42))
-    p.add_argument("--config", default="{}", help='further PDiTConfig fields as JSON, e.g. \'{"n_layers": 3}\'')
+    p.add_argument("--config", default={}, type=checks.argument(parse_config_json), help='further PDiTConfig fields as JSON, e.g. \'{"n_layers": 3}\'')
     p.add_argument("--normalization-steps", type=int, default=defaults.normalization_steps,
                    help="random-policy steps whose state statistics normalise vector observations (PDiT)")
     p.add_argument("--max-minutes", type=float, help="stop training after this wall-clock time (then save, evaluate)")
@@ -257,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         n_steps=args.n_steps, n_epochs=args.n_epochs, batch_size=args.batch_size, learning_rate=args.learning_rate,
         clip_range=args.clip_range, ent_coef=args.ent_coef, vf_coef=args.vf_coef, gamma=args.gamma,
         gae_lambda=args.gae_lambda, linear_schedule=not args.constant_schedule, frame_stack=args.frame_stack,
-        preset=args.preset, patch_size=args.patch_size, overrides=json.loads(args.config),
+        preset=args.preset, patch_size=args.patch_size, overrides=args.config,
         normalization_steps=args.normalization_steps,
         max_seconds=None if args.max_minutes is None else 60 * args.max_minutes)
     record = run(settings, args.out, args.eval_episodes, args.eval_envs, args.eval_max_steps)
