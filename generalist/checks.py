@@ -66,11 +66,8 @@ def one_of(allowed: tuple[str, ...]) -> Check:
 
 
 def optional(check: Check) -> Check:
-    """None, or what `check` accepts."""
-    def checked(value: Any) -> str | None:
-        expected = None if value is None else check(value)
-        return None if expected is None else f"null or {expected}"
-    return checked
+    """None (the default: "not given"), or what `check` accepts."""
+    return lambda value: None if value is None else check(value)
 
 
 def mapping_of(values: Check) -> Check:
@@ -87,7 +84,7 @@ def require(value: Any, check: Check, where: str) -> None:
     """Raise InvalidTypeError / InvalidValueError `<where> must be <expected>, got <value>`."""
     expected = check(value)
     if expected is not None:
-        error = InvalidTypeError if expected.removeprefix("null or ") in TYPE_ONLY else InvalidValueError
+        error = InvalidTypeError if expected in TYPE_ONLY else InvalidValueError
         raise error(f"{where} must be {expected}, got {value!r}")
 
 

@@ -33,6 +33,11 @@ Decisions the design card leaves open:
   rewards), so the metric measures exactly the windows the agent acts on. Held-out episodes are
   `generalist.data.heldout_split`'s, the same seeded split training leaves out (recipe
   `heldout_fraction`).
+- **Bad input first.** Every task name (and, for a model, that the model has each task) is checked
+  before the first episode, so a typo costs nothing; `--episodes`, `--num-envs` and `--max-steps`
+  must be at least 1 at argument parsing. `--model` is a local checkpoint directory, which must
+  exist (a `FileNotFoundError` naming it, no network look-up); a Hugging Face Hub model is only
+  fetched when written `hf://owner/name`.
 """
 from __future__ import annotations
 
@@ -53,13 +58,14 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from . import rollout
+from . import checks, rollout
 from .data.sampler import heldout_split
 from .envs import make_env, make_vec_env
 from .io import atomic_write_text
 from .model_card import render_model_card
+from .errors import MissingFileError, UnknownNameError
 from .modeling_pdit import PDiTForMultiTask
-from .tasks import TaskSpec, get_task
+from .tasks import TaskSpec, get_task, list_tasks
 
 logger = logging.getLogger(__name__)
 
@@ -282,6 +288,8 @@ def evaluate_task(task: str | TaskSpec, model: PDiTForMultiTask | None = None, *
     Returns `{"episodes": [records], "summary": {...}, "timing": {...}}`.
     """
     spec = get_task(task)
+    for value, where in ((episodes, "episodes"), (num_envs, "num_envs"), (max_steps, "max_steps")):
+        checks.require(value, checks.optional(checks.integer(1)), f"{spec.name}: {where}")
     protocol = spec.evaluation if episodes is None else dataclasses.replace(spec.evaluation, episodes=episodes)
     targets = list(target_returns or protocol.target_returns) if model is not None else [None]
     jobs = [(seed, target) for target in targets for seed in protocol.seeds]
@@ -542,10 +550,45 @@ def weights_digest(model_dir: str | Path) -> str:
     return digest.hexdigest()
 
 
+#: How a Hugging Face Hub model is named on the command line; anything else is a local directory.
+HUB_PREFIX = "hf://"
+
+
+def model_location(model: str | Path) -> str:
+    """What `from_pretrained` is given for `model`: a hub id for `hf://owner/name`, else a local
+    checkpoint directory that must exist and hold a config.json (MissingFileError otherwise, at
+    once: a mistyped local path must never become a network look-up of someone else's model)."""
+    text = str(model)
+    if text.startswith(HUB_PREFIX):
+        return text[len(HUB_PREFIX):]
+    path = Path(text).expanduser()
+    if not path.is_dir():
+        raise MissingFileError(f"no checkpoint directory {text!r} ({'a file' if path.exists() else 'it does not exist'}); "
+                               f"a Hugging Face Hub model is written {HUB_PREFIX}owner/name")
+    if not (path / "config.json").is_file():
+        raise MissingFileError(f"{text!r} is not a checkpoint: it has no config.json")
+    return str(path)
+
+
 def load_model(model_dir: str | Path, device: str | None = None) -> PDiTForMultiTask:
-    """A checkpoint with its tokenizer, in eval mode, on `device` (default: CUDA when available)."""
+    """A checkpoint (see `model_location`) with its tokenizer, in eval mode, on `device` (default:
+    CUDA when available)."""
+    location = model_location(model_dir)
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
-    return PDiTForMultiTask.from_pretrained(model_dir).to(device).eval()
+    return PDiTForMultiTask.from_pretrained(location).to(device).eval()
+
+
+def check_tasks(tasks: Sequence[str], model: PDiTForMultiTask | None = None) -> None:
+    """Refuse, before any episode, every task name that is unknown (all of them, in one message)
+    or that `model` has no head for."""
+    unknown = [t for t in tasks if t not in list_tasks()]
+    if unknown:
+        raise UnknownNameError(f"unknown task(s) {', '.join(map(repr, unknown))}; known tasks: {', '.join(list_tasks())}")
+    if model is not None:
+        absent = [t for t in tasks if t not in model.config.task_names]
+        if absent:
+            raise UnknownNameError(f"the model has no task {', '.join(map(repr, absent))}; its tasks: "
+                                   f"{', '.join(model.config.task_names)}")
 
 
 def run_evaluation(tasks: Sequence[str], out_dir: str | Path, settings: Settings, *,
@@ -555,6 +598,7 @@ def run_evaluation(tasks: Sequence[str], out_dir: str | Path, settings: Settings
     that raises is recorded as failed and the others go on. Returns `{task: record}`."""
     if (model is None) != (settings.policy == "random"):
         raise ValueError("pass a model for policy 'model', and none for policy 'random'")
+    check_tasks(tasks, model)
     results: dict[str, dict[str, Any]] = {}
     for task in tasks:
         path = task_result_path(out_dir, task)
@@ -617,11 +661,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tasks", nargs="+", required=True, help="task names, e.g. babyai/goto-redball atari/pong")
     parser.add_argument("--policy", choices=("model", "random"), default="model",
                         help="'random': a uniform random policy through the same harness (the random reference)")
-    parser.add_argument("--episodes", type=int, help="episodes per target return (default: the task card's)")
+    parser.add_argument("--episodes", type=checks.count(1), help="episodes per target return (default: the task card's)")
     parser.add_argument("--target-returns", type=float, nargs="+", help="for every task (default: the task card's)")
-    parser.add_argument("--max-steps", type=int, help="cut episodes after this many steps (tests, smoke runs)")
+    parser.add_argument("--max-steps", type=checks.count(1), help="cut episodes after this many steps (tests, smoke runs)")
     parser.add_argument("--temperature", type=float, default=0.0, help="0: greedy; >0: sample discrete actions")
-    parser.add_argument("--num-envs", type=int, default=16)
+    parser.add_argument("--num-envs", type=checks.count(1), default=16)
     parser.add_argument("--vectorization", choices=("sync", "async"), help="default: the measured faster one per domain")
     parser.add_argument("--no-cache", action="store_true", help="recompute the whole window's perception every step")
     parser.add_argument("--device", help="default: cuda when available, else cpu")
@@ -645,9 +689,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.offline_metrics != (args.dataset_quality is not None):
         parser.error("--offline-metrics and --dataset-quality go together")
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    check_tasks(args.tasks)  # before a model is loaded: a typo costs nothing
     model = load_model(args.model, args.device) if args.policy == "model" else None
-    settings = Settings(policy=args.policy, model=str(Path(args.model).resolve()) if model is not None else None,
-                        weights=weights_digest(args.model) if model is not None else None,
+    local = model is not None and not args.model.startswith(HUB_PREFIX)  # a hub model has no local files to hash
+    name = None if model is None else str(Path(args.model).resolve()) if local else args.model
+    settings = Settings(policy=args.policy, model=name, weights=weights_digest(args.model) if local else None,
                         episodes=args.episodes, target_returns=tuple(args.target_returns) if args.target_returns else None,
                         max_steps=args.max_steps, temperature=args.temperature, dataset_quality=args.dataset_quality,
                         heldout_fraction=args.heldout_fraction)

@@ -17,6 +17,7 @@ import yaml
 from generalist import PDiTConfig, PDiTForMultiTask
 from generalist.errors import ChangedRecipeError, InvalidTypeError, InvalidValueError, UnknownNameError, UserError
 from generalist.recipes import load_recipe
+from generalist.tasks import list_tasks
 from generalist.training import train
 
 REPO = Path(__file__).resolve().parents[1]
@@ -139,3 +140,99 @@ def test_train_checks_a_recipe_it_is_handed_as_a_dict(tmp_path):
     with pytest.raises(InvalidTypeError, match="training.steps"):
         train(recipe)
     assert not (tmp_path / "run").exists()
+
+
+# 3. A missing local checkpoint is not a hub look-up ------------------------------------------------
+
+
+def test_missing_local_model_is_a_file_not_found_error_without_network(tmp_path, monkeypatch):
+    from generalist import evaluation
+
+    def no_network(*args, **kwargs):
+        raise AssertionError("from_pretrained must not be reached for a missing local path")
+
+    monkeypatch.setattr(PDiTForMultiTask, "from_pretrained", no_network)
+    for missing in (tmp_path / "nope", "runs/nope", "nope"):
+        with pytest.raises(FileNotFoundError, match=r"no checkpoint directory .*nope.*hf://owner/name"):
+            evaluation.load_model(missing)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="has no config.json"):
+        evaluation.load_model(tmp_path / "empty")
+    assert evaluation.model_location("hf://someone/pdit") == "someone/pdit"
+
+
+# 6 and 8. Counts at argument parsing, every task name first ----------------------------------------
+
+
+@pytest.mark.parametrize("module, argv", [
+    ("generalist.data.collect", ["--task", "babyai/goto-redball", "--quality", "expert", "--episodes", "0"]),
+    ("generalist.data.collect", ["--task", "babyai/goto-redball", "--quality", "expert", "--episodes", "-3"]),
+    ("generalist.data.collect", ["--task", "babyai/goto-redball", "--quality", "expert", "--steps", "0"]),
+    ("generalist.evaluation", ["--policy", "random", "--tasks", "babyai/goto-redball", "--episodes", "0"]),
+    ("generalist.evaluation", ["--policy", "random", "--tasks", "babyai/goto-redball", "--num-envs", "0"]),
+])
+def test_counts_below_one_are_refused_at_argument_parsing(module, argv, capsys):
+    with pytest.raises(SystemExit) as exit_status:
+        importlib.import_module(module).build_parser().parse_args(argv)
+    assert exit_status.value.code == 2
+    assert f"argument {argv[-2]}: must be an integer >= 1, got {argv[-1]}" in capsys.readouterr().err
+
+
+def test_collect_library_call_refuses_zero_episodes_before_writing(tmp_path, monkeypatch):
+    from generalist.data.collect import collect
+
+    monkeypatch.setenv("GENERALIST_HOME", str(tmp_path))
+    with pytest.raises(InvalidValueError, match="babyai/goto-redball: episodes must be an integer >= 1, got 0"):
+        collect("babyai/goto-redball", "expert", episodes=0)
+    assert not any(tmp_path.iterdir())
+
+
+def test_evaluate_checks_every_task_name_before_the_first_episode(tmp_path, monkeypatch):
+    from generalist import evaluation
+
+    monkeypatch.setattr(evaluation, "evaluate_task", lambda *a, **k: pytest.fail("no task may run"))
+    with pytest.raises(UnknownNameError, match=r"unknown task\(s\) 'babyai/typo'"):
+        evaluation.run_evaluation(["babyai/goto-redball", "mujoco/hopper", "babyai/typo"], tmp_path / "out",
+                                  evaluation.Settings(policy="random"))
+    assert not (tmp_path / "out").exists()
+
+
+# 10. One line and status 2 for a user error; a traceback for a bug or with --debug -----------------
+
+
+def _cli(*argv: str, **env: str) -> subprocess.CompletedProcess:
+    import os
+
+    environment = {k: v for k, v in os.environ.items() if k != "GENERALIST_DEBUG"}
+    return subprocess.run([sys.executable, "-m", "generalist.cli", *argv], capture_output=True, text=True, cwd=REPO,
+                          env={**environment, **env}, timeout=120)
+
+
+def test_cli_prints_a_user_error_as_one_line_with_status_2():
+    result = _cli("collect", "--task", "babyai/nope", "--quality", "expert", "--episodes", "2")
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "generalist collect: error: unknown task 'babyai/nope'; known tasks: " + ", ".join(list_tasks())]
+
+
+def test_cli_shows_the_traceback_with_debug_or_the_environment_variable():
+    for result in (_cli("--debug", "train", "--set", "training.stpes=3"),
+                   _cli("train", "--set", "training.stpes=3", "--debug"),
+                   _cli("train", "--set", "training.stpes=3", GENERALIST_DEBUG="1")):
+        assert result.returncode == 1 and "Traceback" in result.stderr and "training.stpes" in result.stderr
+
+
+def test_run_command_keeps_the_traceback_of_a_bug(capsys):
+    from generalist.cli import run_command
+
+    def buggy(argv):
+        raise ZeroDivisionError("a bug")
+
+    def user_mistake(argv):
+        raise UnknownNameError("unknown task 'x'")
+
+    assert run_command("train", user_mistake, []) == 2
+    assert capsys.readouterr().err == "generalist train: error: unknown task 'x'\n"
+    with pytest.raises(ZeroDivisionError):
+        run_command("train", buggy, [])
+    assert issubclass(UnknownNameError, (UserError, KeyError))

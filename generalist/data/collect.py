@@ -41,9 +41,11 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from generalist import checks
 from generalist.data.schema import Episode, make_episode
 from generalist.data.storage import dataset_dir, policy_dir, save_episodes
 from generalist.envs import make_env, observation_space_for
+from generalist.errors import InvalidValueError
 from generalist.tasks import TaskSpec, get_task
 
 logger = logging.getLogger(__name__)
@@ -514,6 +516,14 @@ def _command(task: TaskSpec, quality: str, options: dict[str, Any]) -> str:
     return shlex.join(parts)
 
 
+def check_quality(task: str | TaskSpec, quality: str) -> TaskSpec:
+    """The task's spec, once `quality` is known to be one of its domain's qualities."""
+    spec = get_task(task)
+    if quality not in QUALITIES[spec.domain]:
+        raise InvalidValueError(f"{spec.name}: unknown quality {quality!r}; expected one of {QUALITIES[spec.domain]}")
+    return spec
+
+
 def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, steps: int | None = None,
             seed: int = 0, workers: int = 1, full: bool = False, max_episode_steps: int | None = None,
             epsilon: float = 0.05, train_steps: int | None = None, medium_target: float | None = None,
@@ -531,11 +541,12 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
         learning_starts: SAC's random-action warm-up steps.
         retrain: train the behaviour policy even if a saved one exists.
     """
-    task = get_task(task)
-    if quality not in QUALITIES[task.domain]:
-        raise ValueError(f"{task.name}: unknown quality {quality!r}; expected one of {QUALITIES[task.domain]}")
+    task = check_quality(task, quality)
     if episodes is not None and steps is not None:
-        raise ValueError("give at most one of episodes= or steps=")
+        raise InvalidValueError("give at most one of episodes= or steps=")
+    for value, where in ((episodes, "episodes"), (steps, "steps"), (workers, "workers"),
+                         (max_episode_steps, "max_episode_steps")):  # 0 episodes would save an empty folder
+        checks.require(value, checks.optional(checks.integer(1)), f"{task.name}: {where}")
     command = _command(task, quality, dict(
         episodes=episodes, steps=steps, seed=seed, workers=workers, full=full, max_episode_steps=max_episode_steps,
         epsilon=epsilon if task.domain == "atari" and quality == "expert" else None, train_steps=train_steps,
@@ -610,12 +621,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--task", required=True, nargs="+", help="task name(s), e.g. mujoco/hopper")
     parser.add_argument("--quality", required=True, help="dataset quality (see below)")
     size = parser.add_mutually_exclusive_group()
-    size.add_argument("--episodes", type=int, help="number of episodes (default: the quality's size)")
-    size.add_argument("--steps", type=int, help="number of steps, whole episodes (default: the quality's size)")
+    size.add_argument("--episodes", type=checks.count(1), help="number of episodes (default: the quality's size)")
+    size.add_argument("--steps", type=checks.count(1), help="number of steps, whole episodes (default: the quality's size)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--workers", type=int, default=1, help="rollout processes")
+    parser.add_argument("--workers", type=checks.count(1), default=1, help="rollout processes")
     parser.add_argument("--full", action="store_true", help="the published full sizes instead of this machine's")
-    parser.add_argument("--max-episode-steps", type=int, help="cap episode length below the task's time limit")
+    parser.add_argument("--max-episode-steps", type=checks.count(1), help="cap episode length below the task's time limit")
     parser.add_argument("--epsilon", type=float, default=0.05, help="epsilon-greedy noise of the Atari expert")
     parser.add_argument("--train-steps", type=int, help="behaviour-policy training budget")
     parser.add_argument("--medium-target", type=float, help="SAC medium return (default: expert reference / 3)")
@@ -629,6 +640,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = vars(build_parser().parse_args(argv))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     tasks, quality = args.pop("task"), args.pop("quality")
+    for task in tasks:  # every name and quality checked before the first (possibly hours-long) collection
+        check_quality(task, quality)
     for task in tasks:
         print(collect(task, quality, **args))
     return 0
