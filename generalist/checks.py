@@ -12,6 +12,8 @@ from collections.abc import Callable, Mapping
 from numbers import Integral, Real
 from typing import Any
 
+import numpy as np
+
 from .errors import InvalidTypeError, InvalidValueError, UserError
 
 Check = Callable[[Any], "str | None"]
@@ -111,3 +113,14 @@ def count(minimum: int) -> Callable[[str], int]:
             raise InvalidValueError(f"must be an integer >= {minimum}, got {value}")
         return value
     return argument(parse)
+
+
+def finite_rewards(rewards: Any) -> np.ndarray:
+    """`rewards` as float32, refused (InvalidValueError) when one is NaN or infinite: subtracted
+    from a return-to-go, one such value would poison every later action of the episode."""
+    values = np.asarray(rewards, dtype=np.float32)
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise InvalidValueError(f"rewards must be finite, got {values.flat[bad[0]]} for environment {int(bad[0])} "
+                                "(it would be subtracted from the return-to-go)")
+    return values

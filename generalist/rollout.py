@@ -33,6 +33,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .checks import finite_rewards
 from .modeling_pdit import PDiTForMultiTask, action_bounds
 from .tasks import get_task
 
@@ -179,7 +180,7 @@ def act(model: PDiTForMultiTask, task: str, observations: Mapping[str, Any], sta
         tokens = {k: v.to(device) for k, v in model.tokenizer.tokenize(task, observations).items()}
         return_to_go = state.return_to_go
         if rewards is not None:
-            received = torch.as_tensor(np.asarray(rewards, dtype=np.float32), device=device)
+            received = torch.as_tensor(finite_rewards(rewards), device=device)
             return_to_go = torch.where(state.steps > 0, return_to_go - received, return_to_go)
         n = state.num_envs
         window = dict(
@@ -235,7 +236,7 @@ class Agent:
     """A stateful wrapper of `act` for one (non-vector) environment.
 
     Usage: `agent.reset()` at each episode start, then `action = agent.act(obs, reward)` with the
-    reward of the previous step (None or anything on the first step: it is ignored there).
+    reward of the previous step (None or any finite number on the first step: it is ignored there).
     """
 
     def __init__(self, model: PDiTForMultiTask, task: str, target_return: float | None = None,

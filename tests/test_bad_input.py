@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
 from generalist import PDiTConfig, PDiTForMultiTask
@@ -236,3 +237,33 @@ def test_run_command_keeps_the_traceback_of_a_bug(capsys):
     with pytest.raises(ZeroDivisionError):
         run_command("train", buggy, [])
     assert issubclass(UnknownNameError, (UserError, KeyError))
+
+
+# 4. Non-finite rewards at the agent ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("reward", [float("nan"), float("inf"), -float("inf")])
+def test_agent_refuses_a_non_finite_reward_and_keeps_its_state(tokenizer, reward):
+    import numpy as np
+
+    from generalist import rollout
+    from generalist.envs import make_env
+    from generalist.factory import build_model
+
+    model = build_model(["babyai/goto-redball"], preset="tiny", tokenizer=tokenizer).eval()
+    env = make_env("babyai/goto-redball")
+    agent = rollout.Agent(model, "babyai/goto-redball", target_return=1.0)
+    observation, _ = env.reset(seed=0)
+    agent.act(observation, None)
+    before = agent.state
+    with pytest.raises(InvalidValueError, match=r"rewards must be finite, got (nan|inf|-inf) for environment 0"):
+        agent.act(observation, reward)
+    assert agent.state is before and torch.isfinite(agent.state.return_to_go).all()
+    agent.act(observation, 0.5)
+    assert agent.state.return_to_go.item() == pytest.approx(0.5)
+    state = rollout.initial_state(model, "babyai/goto-redball", 2, 1.0)
+    batch = {k: ([v, v] if k == "mission" else np.stack([v, v])) for k, v in observation.items()}
+    _, state = rollout.act(model, "babyai/goto-redball", batch, state)
+    with pytest.raises(InvalidValueError, match="for environment 1"):
+        rollout.act(model, "babyai/goto-redball", batch, state, rewards=[0.0, float("nan")])
+    env.close()
