@@ -35,5 +35,9 @@ class ChangedRecipeError(UserError, ValueError):
     """Resuming a run with a recipe that differs from the one it was started with."""
 
 
-__all__ = ["ChangedRecipeError", "InvalidTypeError", "InvalidValueError", "MissingFileError", "UnknownNameError",
-           "UserError"]
+class DiskFullError(UserError, OSError):
+    """A write failed for lack of disk space (its staging files are removed first)."""
+
+
+__all__ = ["ChangedRecipeError", "DiskFullError", "InvalidTypeError", "InvalidValueError", "MissingFileError",
+           "UnknownNameError", "UserError"]

@@ -21,7 +21,6 @@ mixture's task set are refused even then: the checkpoint's weights cannot take t
 from __future__ import annotations
 
 import argparse
-import errno
 import hashlib
 import json
 import logging
@@ -40,7 +39,7 @@ from tqdm.auto import tqdm
 
 from .data import EpisodeTable, WindowCollator, WindowDataset, WindowSampler, batch_to_device, heldout_split, load_episodes
 from .factory import build_model
-from .io import atomic_directory, atomic_write_text
+from .io import atomic_directory, atomic_write_text, explain_disk_full
 from .modeling_pdit import PDiTForMultiTask
 from .errors import ChangedRecipeError
 from .recipes import dataset_quality, load_recipe, mixture_weights, recipe_changes, structural_changes, validate_recipe
@@ -158,7 +157,8 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     if recipe["evaluation"]["episodes"]:
         results = evaluate_for_card(accelerator, model, recipe)
     if accelerator.is_main_process:
-        accelerator.unwrap_model(model).save_pretrained(final, evaluation_results=results)
+        with explain_disk_full("the final model", final):
+            accelerator.unwrap_model(model).save_pretrained(final, evaluation_results=results)
     write_rank_record(accelerator, model, out, first_digest)
     accelerator.end_training()
     return final
@@ -356,9 +356,28 @@ def latest_checkpoint(out: Path) -> Path | None:
 def save_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path, step: int, best_score: float,
                     keep_last: int, is_best: bool) -> None:
     """out/checkpoints/step-N/{model/ (HF format), accelerate/ (resume state), trainer_state.json},
-    written into a staging directory every rank shares, then renamed into place."""
+    written into a staging directory every rank shares, then renamed into place.
+
+    If writing fails (a full disk most often), the staging directory is removed, so the failure
+    leaves no debris on the full disk, and the last complete checkpoint stays the one a rerun
+    resumes from; a full disk is reported as DiskFullError saying so."""
     path = out / "checkpoints" / f"{CHECKPOINT_PREFIX}{step:08d}"
     staging = path.with_name(f".{path.name}.staging")
+    try:
+        with explain_disk_full(f"checkpoint {path.name} (the last complete one is kept for resuming)", path.parent):
+            _write_checkpoint(accelerator, model, out, path, staging, step, best_score, is_best)
+    except BaseException:
+        if accelerator.is_main_process:
+            shutil.rmtree(staging, ignore_errors=True)
+        raise
+    if accelerator.is_main_process:
+        for old in sorted((out / "checkpoints").glob(f"{CHECKPOINT_PREFIX}*"))[:-keep_last]:
+            shutil.rmtree(old, ignore_errors=True)
+    accelerator.wait_for_everyone()
+
+
+def _write_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path, path: Path, staging: Path,
+                      step: int, best_score: float, is_best: bool) -> None:
     if accelerator.is_main_process:
         shutil.rmtree(staging, ignore_errors=True)
         staging.mkdir(parents=True)
@@ -374,9 +393,6 @@ def save_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path,
         if is_best:
             with atomic_directory(out / "best") as best:
                 shutil.copytree(path / "model", best, dirs_exist_ok=True)
-        for old in sorted((out / "checkpoints").glob(f"{CHECKPOINT_PREFIX}*"))[:-keep_last]:
-            shutil.rmtree(old, ignore_errors=True)
-    accelerator.wait_for_everyone()
 
 
 def write_rank_record(accelerator: Accelerator, model: torch.nn.Module, out: Path, first_digest: str | None) -> None:

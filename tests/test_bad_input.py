@@ -4,6 +4,7 @@ One test (or a few) per entry of the list in docs/bad_input.md, in the same orde
 """
 from __future__ import annotations
 
+import errno
 import importlib
 import json
 import math
@@ -267,3 +268,67 @@ def test_agent_refuses_a_non_finite_reward_and_keeps_its_state(tokenizer, reward
     with pytest.raises(InvalidValueError, match="for environment 1"):
         rollout.act(model, "babyai/goto-redball", batch, state, rewards=[0.0, float("nan")])
     env.close()
+
+
+# 9. A full disk while checkpointing ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("failure", [
+    RuntimeError("[enforce fail at inline_container.cc:672] . PytorchStreamWriter failed writing file data/0: "
+                 "file write failed"),
+    OSError(errno.ENOSPC, "No space left on device"),
+])
+def test_full_disk_during_checkpointing_cleans_the_staging_folder_and_says_so(home, tmp_path, monkeypatch, failure):
+    from accelerate import Accelerator
+
+    from generalist.errors import DiskFullError
+
+    out = tmp_path / "run"
+    original = Accelerator.save_state
+
+    def save_state_on_a_full_disk(self, output_dir=None, **kwargs):
+        if "step-00000004" in str(output_dir):
+            Path(output_dir).mkdir(parents=True, exist_ok=True)
+            (Path(output_dir) / "model.safetensors").write_bytes(b"half a file")
+            raise failure
+        return original(self, output_dir, **kwargs)
+
+    monkeypatch.setattr(Accelerator, "save_state", save_state_on_a_full_disk)
+    with pytest.raises(DiskFullError, match=r"could not write checkpoint step-00000004 .*is full \([\d.]+ MiB free\)"):
+        train(load_recipe("quickstart", tiny_recipe(out, 6)))
+    checkpoints = out / "checkpoints"
+    assert sorted(p.name for p in checkpoints.iterdir()) == ["step-00000002"]  # no staging debris, the last one kept
+    monkeypatch.setattr(Accelerator, "save_state", original)
+    train(load_recipe("quickstart", tiny_recipe(out, 6)))  # a rerun resumes from step 2
+    assert (out / "model" / "config.json").is_file()
+
+
+def test_other_write_errors_are_not_called_a_full_disk():
+    from generalist.io import is_disk_full
+
+    assert not is_disk_full(OSError(errno.EACCES, "Permission denied"))
+    assert not is_disk_full(RuntimeError("shape mismatch"))
+    assert is_disk_full(OSError(errno.EDQUOT, "Disk quota exceeded"))
+
+
+# 11. Atomically written files get the usual permissions --------------------------------------------
+
+
+def test_atomic_writes_apply_the_umask_not_tempfile_modes(tmp_path):
+    import os
+    import stat
+
+    from generalist.io import atomic_directory, atomic_write_text
+
+    previous = os.umask(0o022)
+    try:
+        atomic_write_text(tmp_path / "a.json", "{}")
+        with atomic_directory(tmp_path / "folder") as staging:
+            (staging / "inside.txt").write_text("x")
+        os.umask(0o027)
+        atomic_write_text(tmp_path / "b.json", "{}")
+    finally:
+        os.umask(previous)
+    mode = lambda p: stat.S_IMODE(p.stat().st_mode)  # noqa: E731
+    assert mode(tmp_path / "a.json") == 0o644 and mode(tmp_path / "folder") == 0o755
+    assert mode(tmp_path / "b.json") == 0o640
