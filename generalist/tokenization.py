@@ -55,7 +55,7 @@ FRAME_SIZE = 84
 VIEW_SIZE = 7
 #: Number of ids per BabyAI image channel (object, colour, state), from minigrid's tables.
 GRID_CHANNEL_SIZES = (len(OBJECT_TO_IDX), len(COLOR_TO_IDX), len(STATE_TO_IDX))
-_CHANNEL_NAMES = ("object", "colour", "state")
+GRID_CHANNEL_NAMES = ("object", "colour", "state")
 _WORD = re.compile(r"[^\W_]+")  # punctuation and whitespace separate words and are dropped
 _MISSION_CACHE_SIZE = 65536  # distinct missions kept; the cache is emptied when full
 _CONFIG_KEYS = ("patch_size", "entries_per_patch", "grid_mode", "max_mission_words", "tasks", "vocabulary", "normalization")
@@ -270,7 +270,7 @@ class UnifiedTokenizer:
         image = _checked(spec.name, "image", observations["image"], "uint8", (VIEW_SIZE, VIEW_SIZE, 3))
         lead = tuple(image.shape[:-3])
         cells = image.reshape(*lead, VIEW_SIZE * VIEW_SIZE, 3).to(torch.int64)
-        for channel, (size, name) in enumerate(zip(GRID_CHANNEL_SIZES, _CHANNEL_NAMES)):
+        for channel, (size, name) in enumerate(zip(GRID_CHANNEL_SIZES, GRID_CHANNEL_NAMES)):
             bad = cells[..., channel] >= size
             if bad.any():
                 index = _first_index(bad)

@@ -332,3 +332,89 @@ def test_atomic_writes_apply_the_umask_not_tempfile_modes(tmp_path):
     mode = lambda p: stat.S_IMODE(p.stat().st_mode)  # noqa: E731
     assert mode(tmp_path / "a.json") == 0o644 and mode(tmp_path / "folder") == 0o755
     assert mode(tmp_path / "b.json") == 0o640
+
+
+# 5. Data cards, shard checksums and value ranges ---------------------------------------------------
+
+
+@pytest.fixture
+def babyai_home(small_data_home, tmp_path, monkeypatch):
+    """A private copy of the session's BabyAI dataset, free to be damaged."""
+    import shutil
+
+    source = small_data_home / "datasets" / "babyai" / "goto-redball" / "expert"
+    target = tmp_path / "home" / "datasets" / "babyai" / "goto-redball" / "expert"
+    shutil.copytree(source, target)
+    monkeypatch.setenv("GENERALIST_HOME", str(tmp_path / "home"))
+    return target
+
+
+@pytest.mark.parametrize("key, value", [("task", "babyai/goto-local"), ("quality", "random"), ("episodes", 23),
+                                        ("steps", 1)])
+def test_an_edited_data_card_is_refused(babyai_home, key, value):
+    from generalist.data import DatasetValidationError, load_episodes
+
+    card = json.loads((babyai_home / "data_card.json").read_text())
+    card[key] = value
+    (babyai_home / "data_card.json").write_text(json.dumps(card))
+    with pytest.raises(DatasetValidationError, match=rf"data_card.json:{key}.*the card says {value!r}"):
+        load_episodes("babyai/goto-redball", "expert", validate_data=False)  # the card check is always on
+
+
+def test_a_changed_shard_fails_its_checksum_and_a_truncated_one_its_size(babyai_home):
+    from generalist.data import DatasetValidationError, load_episodes
+
+    shard = next(babyai_home.glob("*.arrow"))
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    with pytest.raises(DatasetValidationError, match="does not match the SHA-256 in the data card"):
+        load_episodes("babyai/goto-redball", "expert")
+    shard.write_bytes(bytes(data[:-8]))
+    with pytest.raises(DatasetValidationError, match="bytes, the data card says"):
+        load_episodes("babyai/goto-redball", "expert", validate_data=False)
+
+
+def test_a_card_without_checksums_loads_with_a_warning(babyai_home, caplog):
+    from generalist.data import load_episodes
+
+    card = json.loads((babyai_home / "data_card.json").read_text())
+    del card["shards"]
+    (babyai_home / "data_card.json").write_text(json.dumps(card))
+    assert load_episodes("babyai/goto-redball", "expert").num_episodes == card["episodes"]
+    assert "records no shard checksums" in caplog.text
+
+
+@pytest.mark.parametrize("channel, value, message", [(0, 200, r"object id 200 at step 3; minigrid's object ids are < 11"),
+                                                     (1, 6, r"colour id 6 at step 3"), (2, 3, r"state id 3 at step 3")])
+def test_grid_ids_outside_minigrids_are_refused_at_load(tmp_path, monkeypatch, channel, value, message):
+    from generalist.data import DatasetValidationError, load_episodes, save_episodes
+    from generalist.data import storage
+    from generalist.data.collect import generate_episodes, PolicySpec
+
+    monkeypatch.setenv("GENERALIST_HOME", str(tmp_path))
+    episodes = list(generate_episodes("babyai/goto-redball", PolicySpec("random"), 0, episodes=2, max_episode_steps=6))
+    episodes[1]["image"][3, 2, 4, channel] = value
+    with pytest.raises(DatasetValidationError, match=message):  # refused when saved ...
+        save_episodes("babyai/goto-redball", "bad", iter(episodes), {})
+    monkeypatch.setattr(storage, "validate", lambda table, spec: None)  # ... so write it unchecked
+    save_episodes("babyai/goto-redball", "bad", iter(episodes), {})
+    monkeypatch.undo()
+    monkeypatch.setenv("GENERALIST_HOME", str(tmp_path))
+    with pytest.raises(DatasetValidationError, match=rf"episode 1, field 'image': {message}"):  # ... and at load
+        load_episodes("babyai/goto-redball", "bad")
+
+
+def test_a_verified_shard_is_not_hashed_again_until_its_file_changes(babyai_home, monkeypatch):
+    from generalist.data import load_episodes, storage
+
+    load_episodes("babyai/goto-redball", "expert")
+    hashed = []
+    monkeypatch.setattr(storage, "_sha256", lambda path: hashed.append(path) or "0" * 64)
+    load_episodes("babyai/goto-redball", "expert")
+    assert hashed == []  # remembered in .verified.json
+    shard = next(babyai_home.glob("*.arrow"))
+    shard.write_bytes(shard.read_bytes())  # same bytes, a new file version: hashed again
+    with pytest.raises(storage.DatasetValidationError, match="SHA-256"):
+        load_episodes("babyai/goto-redball", "expert")
+    assert hashed == [shard]

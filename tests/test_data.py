@@ -25,6 +25,7 @@ from generalist.data import (
     save_episodes,
 )
 from generalist.data import collect as collectors
+from generalist.data.storage import shard_checksums
 from generalist.tasks import get_task
 
 
@@ -48,7 +49,9 @@ def write_raw(task_name: str, quality: str, rows: list[dict], feats: datasets.Fe
     """Write rows to disk bypassing save_episodes' validation, as a buggy collector might."""
     directory = dataset_dir(task_name, quality)
     datasets.Dataset.from_list(rows, features=feats).save_to_disk(str(directory), num_shards=num_shards)
-    (directory / "data_card.json").write_text("{}")
+    card = {"task": task_name, "quality": quality, "episodes": len(rows),
+            "steps": sum(len(r["actions"]) for r in rows if "actions" in r), "shards": shard_checksums(directory)}
+    (directory / "data_card.json").write_text(json.dumps(card))
 
 
 # ------------------------------------------------------------------------------ real collection

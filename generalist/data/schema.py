@@ -28,7 +28,9 @@ from typing import TYPE_CHECKING, Any
 import datasets
 import numpy as np
 
+from generalist.errors import UserError
 from generalist.tasks import TaskSpec
+from generalist.tokenization import GRID_CHANNEL_NAMES, GRID_CHANNEL_SIZES, N_DIRECTIONS
 
 if TYPE_CHECKING:
     from generalist.data.storage import EpisodeTable
@@ -50,7 +52,7 @@ EPISODE_COLUMNS: tuple[str, ...] = ("terminated", "truncated", "seed")
 Episode = dict[str, Any]
 
 
-class DatasetValidationError(ValueError):
+class DatasetValidationError(UserError, ValueError):
     """A dataset breaks the schema; `dataset`, `episode` (None: every episode) and `field` say where."""
 
     def __init__(self, dataset: str, episode: int | None, field: str, problem: str) -> None:
@@ -111,8 +113,10 @@ def validate(table: EpisodeTable, task: TaskSpec) -> None:
 
     Checks, in order: every column present with its dtype and step shape; no missing values; at
     least one episode and one step per episode; T + 1 observations and T rewards per T actions;
-    finite floats; actions inside the task's action space. Works on the memory-mapped step
-    arrays, so the cost is one pass over the float columns (frames are uint8 and never read).
+    finite floats; actions inside the task's action space; BabyAI grid ids and directions inside
+    the ranges the tokenizer accepts (minigrid's ids), so a bad byte fails here, not mid-run in the
+    sampler. Works on the memory-mapped step arrays, so the cost is one pass over the float and
+    grid columns (Atari frames are uint8, where every value is valid, and are never read).
     """
     name = table.name
     expected = features(task)
@@ -142,6 +146,8 @@ def validate(table: EpisodeTable, task: TaskSpec) -> None:
         if np.issubdtype(table.steps(column).dtype, np.floating):
             _check_finite(table, column)
     _check_actions(table, task)
+    if task.domain == "babyai":
+        _check_grid(table)
 
 
 def _check_finite(table: EpisodeTable, column: str) -> None:
@@ -152,6 +158,27 @@ def _check_finite(table: EpisodeTable, column: str) -> None:
             step = start + int(np.argmin(finite))
             episode, t = steps.locate(step)
             raise DatasetValidationError(table.name, episode, column, f"non-finite value at step {t}")
+
+
+def _check_grid(table: EpisodeTable) -> None:
+    """Every image cell's object / colour / state id below minigrid's counts (GRID_CHANNEL_SIZES,
+    the tokenizer's bounds) and every direction in [0, N_DIRECTIONS)."""
+    image, direction = table.steps("image"), table.steps("direction")
+    for start, values in image.chunks():
+        cells = values.reshape(len(values), -1, 3)
+        for channel, (size, name) in enumerate(zip(GRID_CHANNEL_SIZES, GRID_CHANNEL_NAMES)):
+            if len(cells) and cells[:, :, channel].max() >= size:
+                step = start + int(np.argmax(cells[:, :, channel].max(axis=1) >= size))
+                episode, t = image.locate(step)
+                bad = int(cells[step - start, :, channel].max())
+                raise DatasetValidationError(table.name, episode, "image", f"{name} id {bad} at step {t}; minigrid's "
+                                             f"{name} ids are < {size}")
+    for start, values in direction.chunks():
+        outside = (values < 0) | (values >= N_DIRECTIONS)
+        if outside.any():
+            episode, t = direction.locate(start + int(np.argmax(outside)))
+            raise DatasetValidationError(table.name, episode, "direction",
+                                         f"{int(values[np.argmax(outside)])} at step {t}; expected [0, {N_DIRECTIONS})")
 
 
 def _check_actions(table: EpisodeTable, task: TaskSpec) -> None:

@@ -9,10 +9,23 @@ Reading goes through `EpisodeTable`, which exposes every per-step column as flat
 the memory-mapped Arrow buffers: a window of K frames touches K frames' pages, never a whole
 episode, and nothing is copied into the process's heap. That is what lets an Atari dataset
 larger than RAM train (the kernel pages the file in and out).
+
+Integrity: the data card records each Arrow shard's size and SHA-256 and the dataset's task,
+quality, episode and step counts. Loading checks the card against the directory and the table
+(task, quality, counts, shard names and sizes: no data read) and, with `validate_data=True` (the
+default), the shards' checksums and the schema's value checks. The checksum reads every byte
+once (SHA-256 ran at 190-280 MB/s on this shared 2-core machine, so a 5 GB Atari dataset costs
+~20 s), so a verified shard's size, mtime and inode are remembered in `.verified.json` beside
+it and later loads re-hash only a shard whose file has changed since (an edit that forges the
+mtime escapes that; delete `.verified.json` to force a full check). `validate_data=False` skips
+the checksums and the value checks. A card written before checksums were recorded loads with a
+logged warning.
 """
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
 import os
 import platform
 import tempfile
@@ -28,11 +41,16 @@ import datasets
 import numpy as np
 import pyarrow as pa
 
-from generalist.data.schema import OBSERVATION_COLUMNS, Episode, features, validate
-from generalist.io import atomic_directory
+from generalist.data.schema import OBSERVATION_COLUMNS, DatasetValidationError, Episode, features, validate
+from generalist.errors import MissingFileError
+from generalist.io import atomic_directory, atomic_write_text, explain_disk_full
 from generalist.tasks import TaskSpec, get_task
 
+logger = logging.getLogger(__name__)
+
 DATA_CARD = "data_card.json"
+#: Shards whose checksum was verified, by file identity (see the module docstring).
+VERIFIED = ".verified.json"
 #: Episodes the generator buffers before writing; small because one Atari episode is tens of MB.
 _WRITER_BATCH_EPISODES = 8
 
@@ -243,7 +261,8 @@ def save_episodes(task: str | TaskSpec, quality: str, episodes: Iterable[Episode
     stats = _ReturnStats()
     target = dataset_dir(spec, quality)
     target.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_directory(target) as staging, tempfile.TemporaryDirectory(prefix=".cache-", dir=target.parent) as cache:
+    with explain_disk_full(f"dataset {dataset_name(spec, quality)}", target), atomic_directory(target) as staging, \
+            tempfile.TemporaryDirectory(prefix=".cache-", dir=target.parent) as cache:
         generated = datasets.Dataset.from_generator(
             lambda: stats.watch(episodes), features=features(spec), cache_dir=cache,
             fingerprint=uuid.uuid4().hex, writer_batch_size=_WRITER_BATCH_EPISODES)
@@ -252,24 +271,89 @@ def save_episodes(task: str | TaskSpec, quality: str, episodes: Iterable[Episode
         generated.save_to_disk(str(staging))
         del generated
         validate(EpisodeTable(datasets.load_from_disk(str(staging)), dataset_name(spec, quality)), spec)
-        full_card = {"task": spec.name, "quality": quality, **card, **stats.card(),
+        full_card = {"task": spec.name, "quality": quality, **card, **stats.card(), "shards": shard_checksums(staging),
                      "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "versions": _versions()}
         (staging / DATA_CARD).write_text(json.dumps(full_card, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     return target
 
 
 def load_episodes(task: str | TaskSpec, quality: str, validate_data: bool = True) -> EpisodeTable:
-    """The (task, quality) dataset, memory-mapped and validated (DatasetValidationError if bad)."""
+    """The (task, quality) dataset, memory-mapped and checked against its data card; with
+    `validate_data` also its shard checksums and every value (DatasetValidationError if bad)."""
     spec = get_task(task)
     directory = dataset_dir(spec, quality)
     if not (directory / DATA_CARD).is_file():
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"no dataset {dataset_name(spec, quality)!r} at {directory}; create it with "
             f"`generalist collect --task {spec.name} --quality {quality}` (GENERALIST_HOME={home()})")
-    table = EpisodeTable(datasets.load_from_disk(str(directory)), dataset_name(spec, quality))
+    card = load_card(spec, quality)
+    name = dataset_name(spec, quality)
+    check_shards(directory, card, name, checksums=validate_data)
+    table = EpisodeTable(datasets.load_from_disk(str(directory)), name)
     if validate_data:
-        validate(table, spec)
+        validate(table, spec)  # first: the card's step count needs a well-formed actions column
+    check_card(table, card, spec, quality)
     return table
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 22), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def shard_checksums(directory: Path) -> dict[str, dict[str, Any]]:
+    """`{shard file name: {"bytes", "sha256"}}` of a saved dataset's Arrow shards."""
+    return {p.name: {"bytes": p.stat().st_size, "sha256": _sha256(p)} for p in sorted(directory.glob("*.arrow"))}
+
+
+def check_shards(directory: Path, card: Mapping[str, Any], name: str, checksums: bool = True) -> None:
+    """The shards on disk are those of the card, with its sizes and (when `checksums`) its SHA-256."""
+    recorded = card.get("shards")
+    if recorded is None:
+        logger.warning("dataset %r: its data card records no shard checksums (written before they were); "
+                       "its shards are not verified. Collect it again to add them.", name)
+        return
+    present = sorted(p.name for p in directory.glob("*.arrow"))
+    if present != sorted(recorded):
+        raise DatasetValidationError(name, None, "shards", f"the directory holds {present}, the data card lists "
+                                     f"{sorted(recorded)}")
+    verified = _read_verified(directory)
+    stamps = {}
+    for shard, facts in recorded.items():
+        path = directory / shard
+        stat = path.stat()
+        if stat.st_size != facts["bytes"]:
+            raise DatasetValidationError(name, None, "shards", f"{shard} has {stat.st_size} bytes, the data "
+                                         f"card says {facts['bytes']}: the file was changed or truncated")
+        stamps[shard] = [facts["sha256"], stat.st_size, stat.st_mtime_ns, stat.st_ino]
+        if checksums and verified.get(shard) != stamps[shard] and _sha256(path) != facts["sha256"]:
+            raise DatasetValidationError(name, None, "shards", f"{shard} does not match the SHA-256 in the data card: "
+                                         "the file was changed after collection")
+    if checksums and stamps != verified:
+        try:
+            atomic_write_text(directory / VERIFIED, json.dumps(stamps))
+        except OSError as error:  # a read-only dataset is verified on every load instead
+            logger.info("dataset %r: cannot remember its verified checksums (%s)", name, error)
+
+
+def _read_verified(directory: Path) -> dict[str, Any]:
+    try:
+        return json.loads((directory / VERIFIED).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+
+
+def check_card(table: EpisodeTable, card: Mapping[str, Any], spec: TaskSpec, quality: str) -> None:
+    """The card's task, quality, episode and step counts are those of the directory and the table."""
+    steps = int(table.steps("actions").offsets[-1])
+    facts = {"task": spec.name, "quality": quality, "episodes": table.num_episodes, "steps": steps}
+    for key, actual in facts.items():
+        if card.get(key) != actual:
+            raise DatasetValidationError(table.name, None, f"{DATA_CARD}:{key}",
+                                         f"the card says {card.get(key)!r}, the dataset holds {actual!r}")
 
 
 def load_dataset(task: str | TaskSpec, quality: str, validate_data: bool = True) -> datasets.Dataset:
