@@ -7,6 +7,7 @@ expected ("an integer >= 1"), so every caller words its error the same way: `<wh
 from __future__ import annotations
 
 import argparse
+import difflib
 import math
 from collections.abc import Callable, Mapping
 from numbers import Integral, Real
@@ -80,6 +81,12 @@ def mapping_of(values: Check) -> Check:
         bad = [values(v) for v in value.values() if values(v) is not None]
         return None if not bad else f"a mapping whose values are each {bad[0]}"
     return check
+
+
+def did_you_mean(name: str, known: Any) -> str:
+    """`; did you mean 'n_layers'?` for the known name closest to a misspelt one (else "")."""
+    close = difflib.get_close_matches(name, list(known), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def require(value: Any, check: Check, where: str) -> None:

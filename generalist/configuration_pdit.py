@@ -7,7 +7,6 @@ and maximum timestep even when the task cards have changed since it was trained.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import functools
 import json
 from collections.abc import Callable, Collection, Mapping
@@ -102,9 +101,8 @@ def check_fields(values: Mapping[str, Any], label: Callable[[str], str] = "PDiTC
     names = list(FIELDS if allowed is None else allowed)
     for field, value in values.items():
         if field not in names:
-            close = difflib.get_close_matches(field, names, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise UnknownNameError(f"{label(field)} is not a PDiT model field{hint} (fields: {', '.join(sorted(names))})")
+            raise UnknownNameError(f"{label(field)} is not a PDiT model field{checks.did_you_mean(field, names)} "
+                                   f"(fields: {', '.join(sorted(names))})")
         checks.require(value, FIELDS[field], label(field))
 
 

@@ -22,6 +22,7 @@ from ._specs import spec_dir
 from .configuration_pdit import FIELDS, PRESETS, check_fields
 from .errors import InvalidValueError, MissingFileError, UnknownNameError
 from .tasks import get_task, load_mixture
+from .tokenization import GRID_MODES, PATCH_SIZES
 
 DEFAULTS: dict[str, Any] = {
     # A mixture name (tasks/mixtures/<name>.yaml) or an inline {task: weight} mapping.
@@ -102,6 +103,14 @@ RULES: dict[str, checks.Check] = {
 #: The PDiTConfig fields a recipe's `model` section may set (the task table and loss weights come
 #: from `mixture` and `loss_weights`).
 MODEL_KEYS = ("preset", *(f for f in FIELDS if f not in ("tasks", "task_loss_weights")))
+#: What the `tokenizer` section may set (UnifiedTokenizer.from_spec arguments).
+TOKENIZER_RULES: dict[str, checks.Check] = {
+    "spec": checks.text,
+    "patch_size": lambda v: None if v in PATCH_SIZES and not isinstance(v, bool) else f"one of {list(PATCH_SIZES)}",
+    "entries_per_patch": checks.integer(1),
+    "grid_mode": checks.one_of(tuple(GRID_MODES)),
+    "max_mission_words": checks.integer(1),
+}
 
 
 def _merge(base: dict[str, Any], update: dict[str, Any], where: str) -> dict[str, Any]:
@@ -178,6 +187,11 @@ def validate_recipe(recipe: dict[str, Any]) -> None:
     checks.require(recipe["datasets"], checks.mapping_of(checks.text), "recipe key 'datasets'")
     checks.require(recipe["loss_weights"], checks.mapping_of(checks.number(0.0)), "recipe key 'loss_weights'")
     checks.require(recipe["tokenizer"], checks.mapping_of(lambda _: None), "recipe key 'tokenizer'")
+    for key, value in recipe["tokenizer"].items():
+        if key not in TOKENIZER_RULES:
+            raise UnknownNameError(f"recipe key 'tokenizer.{key}' is unknown{checks.did_you_mean(key, TOKENIZER_RULES)}"
+                                   f" (keys: {', '.join(TOKENIZER_RULES)})")
+        checks.require(value, TOKENIZER_RULES[key], f"recipe key 'tokenizer.{key}'")
     for section in ("datasets", "loss_weights"):
         for name in recipe[section]:
             if section == "datasets" and name == "default":

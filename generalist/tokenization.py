@@ -38,6 +38,8 @@ import numpy as np
 import torch
 from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX, STATE_TO_IDX
 
+from .errors import InvalidValueError, UnknownNameError
+
 from generalist._specs import spec_dir
 from generalist.io import atomic_write_text
 from generalist.tasks import TaskSpec, get_task
@@ -124,14 +126,14 @@ class UnifiedTokenizer:
         specs = [get_task(t) for t in tasks]
         self.tasks: dict[str, TaskSpec] = {t.name: t for t in specs}
         if len(self.tasks) != len(specs):
-            raise ValueError(f"tasks must be distinct, got {[t.name for t in specs]}")
+            raise InvalidValueError(f"tasks must be distinct, got {[t.name for t in specs]}")
         if patch_size not in PATCH_SIZES:
-            raise ValueError(f"patch_size must be one of {PATCH_SIZES}, got {patch_size}")
+            raise InvalidValueError(f"patch_size must be one of {PATCH_SIZES}, got {patch_size}")
         if grid_mode not in GRID_MODES:
-            raise ValueError(f"grid_mode must be one of {GRID_MODES}, got {grid_mode!r}")
+            raise InvalidValueError(f"grid_mode must be one of {GRID_MODES}, got {grid_mode!r}")
         for name, value in (("entries_per_patch", entries_per_patch), ("max_mission_words", max_mission_words)):
             if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+                raise InvalidValueError(f"{name} must be a positive integer, got {value!r}")
         self.patch_size, self.entries_per_patch = patch_size, entries_per_patch
         self.grid_mode, self.max_mission_words = grid_mode, max_mission_words
         self.vocabulary = list(vocabulary) if vocabulary is not None else _load_vocabulary(spec_dir("tokenizers") / "babyai_vocab.json")
@@ -396,7 +398,7 @@ class UnifiedTokenizer:
             path = spec_dir("tokenizers") / f"{spec}.json"
         if not path.is_file():
             known = sorted(p.stem for p in spec_dir("tokenizers").glob("*.json"))
-            raise KeyError(f"unknown tokenizer spec {str(spec)!r}; files in tokenizers/: {', '.join(known)}")
+            raise UnknownNameError(f"unknown tokenizer spec {str(spec)!r}; files in tokenizers/: {', '.join(known)}")
         with open(path, encoding="utf-8") as fh:
             settings = json.load(fh)
         settings.pop("description", None)

@@ -41,7 +41,7 @@ from .data import EpisodeTable, WindowCollator, WindowDataset, WindowSampler, ba
 from .factory import build_model
 from .io import atomic_directory, atomic_write_text, explain_disk_full
 from .modeling_pdit import PDiTForMultiTask
-from .errors import ChangedRecipeError
+from .errors import ChangedRecipeError, MissingFileError
 from .recipes import dataset_quality, load_recipe, mixture_weights, recipe_changes, structural_changes, validate_recipe
 from .tasks import get_task
 from .tokenization import UnifiedTokenizer
@@ -178,7 +178,7 @@ def load_training_data(recipe: dict[str, Any], weights: dict[str, float]) -> dic
         except FileNotFoundError as error:
             missing.append(str(error))
     if missing:
-        raise FileNotFoundError("the recipe needs datasets that do not exist:\n  " + "\n  ".join(missing))
+        raise MissingFileError("the recipe needs datasets that do not exist:\n  " + "\n  ".join(missing))
     return tables
 
 

@@ -128,6 +128,8 @@ def test_resume_with_a_changed_recipe_is_refused_unless_allowed_then_recorded(ho
     ("heldout_fraction=1.5", InvalidValueError, r"recipe key 'heldout_fraction' must be a finite number in"),
     ("loss_weights.mujoco/walker2d=2", UnknownNameError, r"'loss_weights.mujoco/walker2d' names a task that is not"),
     ("datasets.atari/breakuot=expert", UnknownNameError, r"'datasets.atari/breakuot' names a task that is not"),
+    ("tokenizer.patchsize=6", UnknownNameError, r"'tokenizer.patchsize' is unknown; did you mean 'patch_size'"),
+    ("tokenizer.patch_size=7", InvalidValueError, r"'tokenizer.patch_size' must be one of \[6, 12, 42\], got 7"),
 ])
 def test_recipe_values_are_checked_before_anything_is_written(override, error, message, tmp_path):
     out = tmp_path / "run"
