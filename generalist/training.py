@@ -38,10 +38,10 @@ from accelerate.utils import set_seed
 from tqdm.auto import tqdm
 
 from .data import EpisodeTable, WindowCollator, WindowDataset, WindowSampler, batch_to_device, heldout_split, load_episodes
+from .errors import ChangedRecipeError, MissingFileError
 from .factory import build_model
 from .io import atomic_directory, atomic_write_text, explain_disk_full
 from .modeling_pdit import PDiTForMultiTask
-from .errors import ChangedRecipeError, MissingFileError
 from .recipes import dataset_quality, load_recipe, mixture_weights, recipe_changes, structural_changes, validate_recipe
 from .tasks import get_task
 from .tokenization import UnifiedTokenizer
