@@ -118,7 +118,8 @@ def _merge(base: dict[str, Any], update: dict[str, Any], where: str) -> dict[str
     for key, value in update.items():
         path = f"{where}.{key}" if where else key
         if key not in base and where not in _FREE_KEYS:
-            raise UnknownNameError(f"recipe key {path!r} is unknown; expected one of {sorted(base)}")
+            raise UnknownNameError(f"recipe key {path!r} is unknown{checks.did_you_mean(key, base)} "
+                                   f"(keys: {', '.join(sorted(base))})")
         if isinstance(value, dict) and isinstance(base.get(key), dict) and key != "mixture":
             merged[key] = _merge(base[key], value, path) if path not in _FREE_KEYS else {**base[key], **value}
         else:

@@ -219,6 +219,17 @@ def test_cli_prints_a_user_error_as_one_line_with_status_2():
         "generalist collect: error: unknown task 'babyai/nope'; known tasks: " + ", ".join(list_tasks())]
 
 
+@pytest.mark.parametrize("argv, line", [
+    (("train", "--set", "training.stpes=3"), "generalist train: error: recipe key 'training.stpes' is unknown; did you mean 'steps'?"),
+    (("evaluate", "--model", "runs/missing", "--tasks", "babyai/goto-redball"),
+     "generalist evaluate: error: no checkpoint directory 'runs/missing'"),
+])
+def test_cli_user_errors_of_other_commands_are_one_line_too(argv, line):
+    result = _cli(*argv)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and lines[0].startswith(line), result.stderr
+
+
 def test_cli_shows_the_traceback_with_debug_or_the_environment_variable():
     for result in (_cli("--debug", "train", "--set", "training.stpes=3"),
                    _cli("train", "--set", "training.stpes=3", "--debug"),
