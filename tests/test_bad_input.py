@@ -1,6 +1,7 @@
 """Bad input is refused with a clear error naming what is wrong (docs/bad_input.md, issue 13).
 
-One test (or a few) per entry of the list in docs/bad_input.md, in the same order.
+One test (or a few) per numbered entry of the list in docs/bad_input.md; each section is headed
+by its number.
 """
 from __future__ import annotations
 
@@ -286,6 +287,7 @@ def test_agent_refuses_a_non_finite_reward_and_keeps_its_state(tokenizer, reward
 # 9. A full disk while checkpointing ----------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("failure", [
     RuntimeError("[enforce fail at inline_container.cc:672] . PytorchStreamWriter failed writing file data/0: "
                  "file write failed"),
