@@ -251,3 +251,7 @@ class PDiTConfig(PretrainedConfig):
         if strangers:
             raise UnknownNameError(f"PDiTConfig.task_loss_weights names {strangers}, which are not tasks of this model "
                                    f"{sorted(names)}")
+
+
+# A config is only useful with its model class registered beside it (AutoModel.from_pretrained).
+from . import modeling_pdit  # noqa: E402,F401  (the model module registers both Auto classes)

@@ -38,7 +38,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
-from transformers import PreTrainedModel
+from transformers import AutoConfig, AutoModel, PreTrainedModel
 from transformers.utils import ModelOutput
 
 from .configuration_pdit import PDiTConfig
@@ -812,3 +812,9 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
                                  f"expected {'a float' if floating else 'an integer'} tensor")
             if floating and not torch.isfinite(value).all():
                 raise ValueError(f"task {name!r}: observation field {field!r} holds NaN or inf")
+
+
+# Registered when this module loads, so `AutoModel.from_pretrained(dir)` finds PDiT once generalist is
+# imported (generalist/__init__.py imports this module as soon as transformers loads).
+AutoConfig.register("pdit", PDiTConfig, exist_ok=True)
+AutoModel.register(PDiTConfig, PDiTForMultiTask, exist_ok=True)

@@ -6,8 +6,8 @@ optimiser stay fp32 (autocast casts the inputs of each matrix product, keeps red
 LayerNorm in fp32). docs/performance.md has the measurements, and the learning comparison that
 shows bf16 trains as well as fp32.
 
-Training takes Accelerate's names (`training.mixed_precision: bf16 | no`); rollouts and
-evaluation take `fp32 | bf16` (`generalist evaluate --precision`).
+Training sets it with `training.mixed_precision: bf16 | fp32` (handed to Accelerate, which
+calls fp32 "no"); rollouts and evaluation with `fp32 | bf16` (`generalist evaluate --precision`).
 """
 from __future__ import annotations
 

@@ -24,6 +24,11 @@ from .errors import InvalidValueError, MissingFileError, UnknownNameError
 from .tasks import get_task, load_mixture
 from .tokenization import GRID_MODES, PATCH_SIZES
 
+#: `training.mixed_precision`: bf16 autocast (the default: measured several times faster on this
+#: class of CPU with equal learning, docs/performance.md), fp32 (also spelt "no", Accelerate's name)
+#: or fp16.
+MIXED_PRECISIONS = ("bf16", "fp32", "no", "fp16")
+
 DEFAULTS: dict[str, Any] = {
     # A mixture name (tasks/mixtures/<name>.yaml) or an inline {task: weight} mapping.
     "mixture": "one-per-domain",
@@ -37,7 +42,7 @@ DEFAULTS: dict[str, Any] = {
     "tokenizer": {},
     "optimizer": {"lr": 3e-4, "weight_decay": 1e-4, "betas": [0.9, 0.999], "warmup_steps": 100,
                   "schedule": "cosine", "grad_clip": 0.25},
-    "training": {"steps": 1000, "batch_size": 64, "grad_accum": 1, "mixed_precision": "no", "seed": 0,
+    "training": {"steps": 1000, "batch_size": 64, "grad_accum": 1, "mixed_precision": "bf16", "seed": 0,
                  # "single_task" micro-batches (one task per step) measured faster per window than
                  # "mixed" ones (docs/data.md), so they are the default.
                  "batching": "single_task", "num_workers": 0, "cpu": False,
@@ -83,7 +88,9 @@ RULES: dict[str, checks.Check] = {
     "training.steps": checks.integer(1),
     "training.batch_size": checks.integer(1),
     "training.grad_accum": checks.integer(1),
-    "training.mixed_precision": checks.one_of(("no", "fp16", "bf16", "fp8")),
+    "training.mixed_precision": lambda value: (
+        "one of ['bf16', 'fp32', 'fp16'] (a bare no in YAML reads as false: write fp32)" if isinstance(value, bool)
+        else checks.one_of(MIXED_PRECISIONS)(value)),
     "training.seed": checks.integer(0),
     "training.batching": checks.one_of(("single_task", "mixed")),
     "training.num_workers": checks.integer(0),

@@ -64,7 +64,7 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     accelerator = Accelerator(
         cpu=bool(run["cpu"]) or not torch.cuda.is_available(),
         gradient_accumulation_steps=run["grad_accum"],
-        mixed_precision=run["mixed_precision"],
+        mixed_precision="no" if run["mixed_precision"] == "fp32" else run["mixed_precision"],
         log_with=recipe["logging"]["tracker"] or None,
         project_dir=str(out),
         kwargs_handlers=[DistributedDataParallelKwargs(find_unused_parameters=True)],  # absent tasks' heads
