@@ -101,13 +101,26 @@ def time_interleaved(steps: dict[str, Callable[[], None]], repeats: int, warmup:
     return {name: statistics.median(values) for name, values in times.items()}
 
 
-def matmul_share(one: Callable[[], None]) -> float:
-    """Share of one step's CPU self time spent in matrix products (torch.profiler)."""
+def profile_step(one: Callable[[], None]) -> Any:
+    """torch.profiler's per-op averages of one step."""
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         one()
-    events = prof.key_averages()
+    return prof.key_averages()
+
+
+def matmul_share(events: Any) -> float:
+    """Share of a profiled step's CPU self time spent in matrix products."""
     total = sum(e.self_cpu_time_total for e in events)
     return sum(e.self_cpu_time_total for e in events if e.key in MATMUL_OPS) / total
+
+
+def top_ops(events: Any, rows: int = 10) -> str:
+    """The profile's top rows by self CPU time, as a Markdown table."""
+    total = sum(e.self_cpu_time_total for e in events)
+    lines = ["| op | self CPU % | calls |", "|---|---|---|"]
+    for e in sorted(events, key=lambda e: -e.self_cpu_time_total)[:rows]:
+        lines.append(f"| `{e.key}` | {100 * e.self_cpu_time_total / total:.1f} | {e.count} |")
+    return "\n".join(lines)
 
 
 def ensure_data(tasks: tuple[str, ...]) -> dict[str, str]:
@@ -163,8 +176,9 @@ def hf_dt_loss(model: DecisionTransformerModel, sub: dict[str, Any]) -> Callable
 
 
 def step_table(presets: list[str], tasks: tuple[str, ...], batch_size: int, steps: int,
-               peaks: dict[str, float]) -> list[dict[str, Any]]:
-    """The step table's rows: one per (preset, task batch, configuration), plus DT per preset."""
+               peaks: dict[str, float], show_profiles: bool = False) -> list[dict[str, Any]]:
+    """The step table's rows: one per (preset, task batch, configuration), plus DT per preset.
+    With `show_profiles`, each configuration's top ops are printed as they are measured."""
     rows = []
     for preset in presets:
         sizes = PRESETS[preset]
@@ -183,23 +197,26 @@ def step_table(presets: list[str], tasks: tuple[str, ...], batch_size: int, step
             seconds = time_interleaved(steps_by_config, steps)
             reference = seconds[STEP_CONFIGS[0][0]]
             for name, precision, _ in STEP_CONFIGS:
+                events = profile_step(steps_by_config[name])
+                if show_profiles:
+                    print(f"\n{preset}, {task}, {name}: top ops of one step\n{top_ops(events)}", flush=True)
                 rows.append({"preset": preset, "batch": task, "config": name, "precision": precision,
                              "seconds_per_step": seconds[name], "speedup": reference / seconds[name],
                              "gflop_per_step": flops / 1e9, "flop_per_s": flops / seconds[name],
                              "peak_share": flops / seconds[name] / peaks[precision],
-                             "matmul_share": matmul_share(steps_by_config[name])})
-        hopper = batches.get(MUJOCO_TASK)
-        if hopper is not None:
+                             "matmul_share": matmul_share(events)})
+        if MUJOCO_TASK in batches:
+            hopper = batches[MUJOCO_TASK][MUJOCO_TASK]
             dt = hf_decision_transformer(sizes["decider_width"], sizes["n_layers"], sizes["decider_heads"], context,
                                          hopper["observations"]["state_tokens"].shape[-2], 3)
-            loss = hf_dt_loss(dt, hopper[MUJOCO_TASK])
+            loss = hf_dt_loss(dt, hopper)
             flops = step_flops(loss)
             one = optimiser_step(dt, loss)
             seconds = time_interleaved({"dt": one}, steps)["dt"]
             rows.append({"preset": preset, "batch": MUJOCO_TASK, "config": "transformers DecisionTransformerModel, fp32",
                          "precision": "fp32", "seconds_per_step": seconds, "speedup": None,
                          "gflop_per_step": flops / 1e9, "flop_per_s": flops / seconds,
-                         "peak_share": flops / seconds / peaks["fp32"], "matmul_share": matmul_share(one)})
+                         "peak_share": flops / seconds / peaks["fp32"], "matmul_share": matmul_share(profile_step(one))})
     return rows
 
 
@@ -284,6 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--steps", type=int, default=3, help="timed optimiser steps per configuration")
     parser.add_argument("--out", help="also write the rows as JSON here")
+    parser.add_argument("--profiles", action="store_true", help="print each configuration's top ops (torch.profiler)")
     parser.add_argument("--variants", action="store_true",
                         help="the variant table instead: every PDiT variant and baseline on Hopper windows")
     parser.add_argument("--width", type=int, default=128, help="--variants: model width")
@@ -302,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
           f"bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s ({peaks['bf16'] / peaks['fp32']:.1f}x)")
     if args.variants:
         return print_variant_table(args, peaks["fp32"])
-    rows = step_table(args.presets, tuple(args.tasks), args.batch_size, args.steps, peaks)
+    rows = step_table(args.presets, tuple(args.tasks), args.batch_size, args.steps, peaks, args.profiles)
     print(format_step_table(rows))
     if args.out:
         Path(args.out).write_text(json.dumps({"peaks": peaks, "threads": torch.get_num_threads(), "rows": rows}, indent=1))
