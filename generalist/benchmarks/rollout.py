@@ -4,7 +4,8 @@ throughput split into environment time and model time.
     generalist benchmark rollout [--preset paper] [--device cpu] [--threads N]   (or scripts/benchmark_rollout.py)
 
 1. ms per `rollout.act` call (tokenization included) at batch 1 and 16, cached vs recomputing the
-   window, on BabyAI and Atari observation shapes with K=20, timed once the window is full.
+   window, in fp32 and in bf16 autocast, on BabyAI and Atari observation shapes with K=20, timed
+   once the window is full.
 2. Evaluation throughput at 16 environments, one task per domain: environment steps per second of
    `evaluation.run_episodes`, and the share of time spent in the environments and in the model.
 
@@ -24,6 +25,7 @@ import torch
 from generalist import evaluation, rollout
 from generalist.envs import make_env, make_vec_env
 from generalist.factory import build_model
+from generalist.precision import PRECISIONS
 from generalist.tasks import get_task
 from generalist.tokenization import UnifiedTokenizer
 
@@ -41,7 +43,7 @@ def tokenizer_for(tasks: Sequence[str]) -> UnifiedTokenizer:
     return tokenizer
 
 
-def ms_per_action(model, task: str, batch: int, steps: int) -> tuple[float, float]:
+def ms_per_action(model, task: str, batch: int, steps: int, precision: str = "fp32") -> tuple[float, float]:
     """Median ms of one `act` call, (cached, recomputed), over `steps` calls each once the window
     is full. The two paths alternate call by call, so load from other processes on shared cores
     slows both alike and their ratio stays honest."""
@@ -49,7 +51,7 @@ def ms_per_action(model, task: str, batch: int, steps: int) -> tuple[float, floa
     observation, _ = env.reset(seed=0)
     env.close()
     observations = {k: list(v) * batch if k == "mission" else np.repeat(v, batch, axis=0) for k, v in observation.items()}
-    states = {c: rollout.initial_state(model, task, batch, 1.0, c) for c in (True, False)}
+    states = {c: rollout.initial_state(model, task, batch, 1.0, c, precision) for c in (True, False)}
     rewards = np.zeros(batch, np.float32)
     times: dict[bool, list[float]] = {True: [], False: []}
     for i in range(model.config.context_length + steps):
@@ -71,6 +73,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, help="torch intra-op threads (default: torch's)")
     parser.add_argument("--steps", type=int, default=30, help="timed act calls per setting")
     parser.add_argument("--episode-steps", type=int, default=40, help="steps per episode in the throughput runs")
+    parser.add_argument("--precisions", nargs="+", choices=PRECISIONS, default=list(PRECISIONS),
+                        help="the model's maths in the ms-per-action table")
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -80,11 +84,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"preset {args.preset}, K={model.config.context_length}, L={model.config.n_layers}, device {args.device}, "
           f"torch threads {torch.get_num_threads()}")
 
-    print("\n| shape | batch | cached ms/action | recomputed ms/action | speed-up |\n|---|---|---|---|---|")
+    print("\n| shape | batch | precision | cached ms/action | recomputed ms/action | speed-up |\n|---|---|---|---|---|---|")
     for domain in ("babyai", "atari"):
         for batch in (1, 16):
-            cached, full = ms_per_action(model, TASKS[domain], batch, args.steps)
-            print(f"| {domain} | {batch} | {cached:.2f} | {full:.2f} | {full / cached:.1f}x |", flush=True)
+            for precision in args.precisions:
+                cached, full = ms_per_action(model, TASKS[domain], batch, args.steps, precision)
+                print(f"| {domain} | {batch} | {precision} | {cached:.2f} | {full:.2f} | {full / cached:.1f}x |", flush=True)
 
     print("\n| domain | envs | env steps/s | env time | model time |\n|---|---|---|---|---|")
     for domain, task in TASKS.items():
