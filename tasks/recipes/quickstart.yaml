@@ -21,6 +21,10 @@ training:
   # A tiny model's ops are too small to split across threads: with anything else running on the
   # 2 cores, 2 threads measured 6.6x slower per step than 1 (954 vs 145 ms, batch 32, K=8).
   threads: 1
+  # fp32, not the bf16 default: a tiny model's products are too small for the bf16 units to pay
+  # (measured equal: 0.093 vs 0.086 s per Hopper step, 0.290 vs 0.300 s per BabyAI step, one run
+  # of `generalist benchmark training --presets tiny`), and the README's table is fp32's.
+  mixed_precision: fp32
 logging:
   every: 20
 checkpoint:
