@@ -141,3 +141,10 @@ def small_data_home(tmp_path_factory) -> Path:
         else:
             os.environ["GENERALIST_HOME"] = previous
     return home
+
+
+@pytest.fixture
+def home(small_data_home, monkeypatch) -> Path:
+    """`small_data_home` as this test's GENERALIST_HOME."""
+    monkeypatch.setenv("GENERALIST_HOME", str(small_data_home))
+    return small_data_home

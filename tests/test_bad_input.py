@@ -90,12 +90,6 @@ def test_rl_config_flag_goes_through_the_config_check(capsys):
 # 2. Resuming with a changed recipe -----------------------------------------------------------------
 
 
-@pytest.fixture
-def home(small_data_home, monkeypatch):
-    monkeypatch.setenv("GENERALIST_HOME", str(small_data_home))
-    return small_data_home
-
-
 @pytest.mark.slow
 def test_resume_with_a_changed_recipe_is_refused_unless_allowed_then_recorded(home, tmp_path):
     out = tmp_path / "run"

@@ -37,12 +37,6 @@ def metrics(out: Path) -> dict[int, dict]:
     return {row["step"]: row for row in rows if "loss" in row}
 
 
-@pytest.fixture
-def home(small_data_home, monkeypatch):
-    monkeypatch.setenv("GENERALIST_HOME", str(small_data_home))
-    return small_data_home
-
-
 @pytest.mark.slow
 def test_short_multitask_training_lowers_every_task_loss_and_acts(home, tmp_path):
     out = tmp_path / "run"
