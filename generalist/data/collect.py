@@ -29,7 +29,10 @@ import json
 import logging
 import math
 import multiprocessing
+import os
 import shlex
+import shutil
+import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -41,6 +44,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from generalist._specs import spec_dir
 from generalist.data.schema import Episode, make_episode
 from generalist.data.storage import dataset_dir, policy_dir, save_episodes
 from generalist.envs import make_env, observation_space_for
@@ -87,6 +91,12 @@ TRAINING: dict[tuple[str, str], Size] = {
 
 #: SAC hyper-parameters (SB3 defaults made explicit, so a saved policy can be rebuilt exactly).
 SAC_NET_ARCH = [256, 256]
+SAC_KWARGS: dict[str, Any] = dict(learning_rate=3e-4, batch_size=256, tau=0.005, gamma=0.99, train_freq=1,
+                                  gradient_steps=1, ent_coef="auto")
+#: SAC checkpoints (policy, optimisers, replay buffer) every this many environment steps.
+CHECKPOINT_EVERY = 10_000
+#: Seeded episodes behind a behaviour policy card's return.
+CARD_EVAL_EPISODES = 10
 #: PPO on Atari: the RL Zoo's hyper-parameters for AtariWrapper envs, with a 4-frame stack.
 PPO_KWARGS: dict[str, Any] = dict(n_steps=128, n_epochs=4, batch_size=256, learning_rate=2.5e-4, clip_range=0.1,
                                   ent_coef=0.01, vf_coef=0.5)
@@ -366,8 +376,80 @@ def load_policy(spec: PolicySpec, task: TaskSpec, action_space: spaces.Space) ->
 
 
 def policy_card(task: TaskSpec, name: str) -> dict[str, Any]:
-    """The JSON card saved with a behaviour policy."""
-    return json.loads(_policy_paths(task, name)[1].read_text(encoding="utf-8"))
+    """The JSON card of the behaviour policy `name` that `find_policy` picks."""
+    weights = find_policy(task, name)
+    if weights is None:
+        raise FileNotFoundError(f"{task.name}: no behaviour policy {name!r} in {policy_dir(task)} or shipped")
+    return _read_card(weights)
+
+
+def _read_card(weights: Path) -> dict[str, Any]:
+    return json.loads(weights.with_suffix(".json").read_text(encoding="utf-8"))
+
+
+def shipped_policy_dir(task: str | TaskSpec) -> Path | None:
+    """`pretrained/behaviour/<task name with dashes>/` of the checkout or the installed package
+    (`$GENERALIST_PRETRAINED` overrides the `pretrained/` folder), or None if there is none.
+
+    The project commits the behaviour policies it trained (a few MB) so that nobody pays their
+    training again: a collection on a fresh clone only rolls them out.
+    """
+    override = os.environ.get("GENERALIST_PRETRAINED")
+    try:
+        root = Path(override) if override else spec_dir("pretrained")
+    except FileNotFoundError:
+        return None
+    return root / "behaviour" / get_task(task).name.replace("/", "-")
+
+
+def find_policy(task: str | TaskSpec, name: str) -> Path | None:
+    """The weights of behaviour policy `name`: the one trained under `<home>/policies/` (the
+    user's own, or a retrained one) first, else the shipped one, else None."""
+    task = get_task(task)
+    shipped = shipped_policy_dir(task)
+    for weights in (_policy_paths(task, name)[0], shipped and shipped / f"{name}.safetensors"):
+        if weights and weights.is_file() and weights.with_suffix(".json").is_file():
+            return weights
+    return None
+
+
+def ship_policy(task: str | TaskSpec, name: str, retrain_command: str) -> Path:
+    """Copy behaviour policy `name` from `<home>/policies/` into the shipped folder
+    (`shipped_policy_dir`) with its JSON card and a Markdown card rendered from it; returns the folder.
+
+    `retrain_command` is what regenerates the policy from nothing, written on the card.
+    """
+    task = get_task(task)
+    weights, meta = _policy_paths(task, name)
+    target = shipped_policy_dir(task)
+    if target is None:
+        raise FileNotFoundError("no pretrained/ folder beside the package; set GENERALIST_PRETRAINED")
+    target.mkdir(parents=True, exist_ok=True)
+    card = {**_read_card(weights), "retrain_command": retrain_command}
+    shutil.copyfile(weights, target / weights.name)
+    _write_atomically(target / meta.name, json.dumps(card, indent=2) + "\n")
+    _write_atomically(target / f"{name}.md", _policy_markdown(card))
+    return target
+
+
+def _policy_markdown(card: dict[str, Any]) -> str:
+    """A human-readable policy card: what it is, how it was trained, how well it does."""
+    lines = [f"# {card['task']}: {card['name']}", "", f"- algorithm: {card['algorithm']}, `{card['policy']}`"]
+    hyper = {k: card[k] for k in ("net_arch", *SAC_KWARGS, "buffer_size", "learning_starts", "seed") if k in card}
+    lines.append("- hyper-parameters: " + ", ".join(f"{k}={v}" for k, v in hyper.items()))
+    lines.append(f"- environment steps: {card['train_steps']:,}; training wall time {card['train_wall_seconds'] / 60:.1f} "
+                 "min (one thread of a shared 2-core Xeon)" + (f"; resumed at steps {card['resumed_at']}"
+                                                                if card.get("resumed_at") else ""))
+    if "medium_target" in card:
+        lines.append(f"- medium target (in-training return over {card['in_training_eval_episodes']} episodes): "
+                     f"{card['medium_target']:.1f}, reached: {card['target_reached']}")
+    for key, label in (("eval", "deterministic actions"), ("eval_stochastic", "sampled actions (as collected)")):
+        if key in card:
+            e = card[key]
+            lines.append(f"- evaluation, {label}: {e['mean']:.1f} +- {e['std']:.1f} (min {e['min']:.1f}, max "
+                         f"{e['max']:.1f}) over {e['episodes']} episodes seeded {e['seeds']}")
+    lines += [f"- trained by: `{card['command']}`", f"- retrain from nothing: `{card['retrain_command']}`", ""]
+    return "\n".join(lines)
 
 
 def _replay_episodes(buffer: Any, policy: Any, task: TaskSpec) -> list[Episode]:
@@ -401,9 +483,193 @@ def _evaluate(model: Any, env: gym.Env, episodes: int) -> float:
     return float(mean)
 
 
+def seeded_evaluation(task: str | TaskSpec, spec: PolicySpec, episodes: int = CARD_EVAL_EPISODES) -> dict[str, Any]:
+    """A saved policy's return over `episodes` episodes seeded like the evaluation harness
+    (`seed_base + i` of the task card), rolled out by the same code as the collections.
+
+    This is the number a policy card reports: reproducible from the card alone, unlike the quick
+    in-training evaluations that only decide when to stop.
+    """
+    task = get_task(task)
+    seeds = [task.evaluation.seed_base + i for i in range(episodes)]
+    returns = [float(np.sum(e["rewards"])) for e in _Roller(task.name, spec, None).run(seeds)]
+    return {"episodes": episodes, "seeds": f"{seeds[0]}..{seeds[-1]}", "deterministic": spec.deterministic,
+            "mean": float(np.mean(returns)), "std": float(np.std(returns)), "min": min(returns),
+            "max": max(returns), "returns": [round(r, 1) for r in returns]}
+
+
+def _sac_policy_card_eval(task: TaskSpec, weights: Path) -> dict[str, Any]:
+    """Both evaluations of a saved SAC actor: deterministic (its score) and stochastic (what the
+    rollouts of a collection do, so a collection's returns are comparable to the card)."""
+    return {"eval": seeded_evaluation(task, PolicySpec("sac", str(weights), deterministic=True)),
+            "eval_stochastic": seeded_evaluation(task, PolicySpec("sac", str(weights)))}
+
+
+class _SACRun:
+    """One resumable SAC training run of a task, checkpointed under `<home>/policies/<task>/sac-run/`.
+
+    A checkpoint is a folder `step-<N>/` holding the policy, target critics, the three optimisers,
+    the entropy coefficient and the torch / numpy random states (`training.pt`, loaded with
+    `weights_only=True`: no pickle), the filled part of the replay buffer (`replay.npz`) and the
+    run's bookkeeping (`state.json`: steps, evaluation history, medium card, wall time). It is
+    written to `step-<N>.tmp/`, renamed, and only then named by the `LATEST` file (itself replaced
+    atomically), so a kill at any point leaves the previous checkpoint usable.
+
+    What a resume cannot restore is the environment's state: the episode in progress at the
+    checkpoint ends there (its last stored transition is marked as a time-out, i.e. truncated,
+    which SAC bootstraps through) and the environment restarts from a reset seeded by the step.
+    """
+
+    def __init__(self, task: TaskSpec, seed: int, buffer_size: int, learning_starts: int, eval_episodes: int) -> None:
+        from stable_baselines3 import SAC
+        from stable_baselines3.common.monitor import Monitor
+
+        self.task, self.seed, self.learning_starts, self.eval_episodes = task, seed, learning_starts, eval_episodes
+        self.directory = policy_dir(task) / "sac-run"
+        env = Monitor(_SingleKey(make_env(task, seed=seed), "state"))
+        self.eval_env = Monitor(_SingleKey(make_env(task, seed=seed + 1_000_003), "state"))
+        self.model = SAC("MlpPolicy", env, learning_starts=learning_starts, seed=seed, verbose=0,
+                         policy_kwargs={"net_arch": SAC_NET_ARCH}, buffer_size=max(buffer_size, 1), **SAC_KWARGS)
+        self.history: list[tuple[int, float]] = []
+        self.medium: dict[str, Any] = {}
+        self.resumed_at: list[int] = []
+        self.wall_before, self.started = 0.0, time.monotonic()
+        self.saved_as: tuple[int, bool] | None = None  # (steps, medium saved) of the last checkpoint
+
+    @property
+    def steps(self) -> int:
+        return int(self.model.num_timesteps)
+
+    def wall_seconds(self) -> float:
+        return self.wall_before + time.monotonic() - self.started
+
+    # -------------------------------------------------------------------------- checkpoints
+
+    def checkpoint(self) -> None:
+        """Write the run's state atomically (see the class docstring), unless it is already saved."""
+        if self.saved_as == (self.steps, bool(self.medium)):
+            return
+        final = self.directory / f"step-{self.steps}-{time.time_ns()}"  # unique: LATEST never names a removed one
+        tmp = final.with_name(final.name + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        model = self.model
+        torch.save({"policy": model.policy.state_dict(), "actor_optimizer": model.actor.optimizer.state_dict(),
+                    "critic_optimizer": model.critic.optimizer.state_dict(),
+                    "ent_coef_optimizer": model.ent_coef_optimizer.state_dict(),
+                    "log_ent_coef": model.log_ent_coef.detach().clone(), "torch_rng": torch.get_rng_state()},
+                   tmp / "training.pt")
+        _save_buffer(model.replay_buffer, tmp / "replay.npz")
+        _, keys, position, has_gauss, gauss = np.random.get_state()
+        np.save(tmp / "numpy_rng.npy", keys)
+        state = {"task": self.task.name, "seed": self.seed, "learning_starts": self.learning_starts,
+                 "num_timesteps": self.steps, "n_updates": int(model._n_updates), "episode_num": int(model._episode_num),
+                 "history": self.history, "medium": self.medium, "resumed_at": self.resumed_at,
+                 "wall_seconds": self.wall_seconds(), "numpy_rng": [int(position), int(has_gauss), float(gauss)]}
+        (tmp / "state.json").write_text(json.dumps(state, indent=1) + "\n", encoding="utf-8")
+        tmp.rename(final)
+        _write_atomically(self.directory / "LATEST", final.name)
+        for old in self.directory.glob("step-*"):
+            if old != final:
+                shutil.rmtree(old, ignore_errors=True)
+        self.saved_as = (self.steps, bool(self.medium))
+        logger.info("%s SAC checkpoint at step %d (%s)", self.task.name, self.steps, final)
+
+    def latest(self) -> Path | None:
+        """The folder `LATEST` names, or None when there is no finished checkpoint."""
+        pointer = self.directory / "LATEST"
+        return self.directory / pointer.read_text(encoding="utf-8").strip() if pointer.is_file() else None
+
+    def resume(self) -> bool:
+        """Load the latest checkpoint into this run if there is one; returns whether it did."""
+        folder = self.latest()
+        if folder is None:
+            return False
+        state = json.loads((folder / "state.json").read_text(encoding="utf-8"))
+        expected = {"task": self.task.name, "seed": self.seed, "learning_starts": self.learning_starts}
+        for key, value in expected.items():
+            if state[key] != value:
+                raise ValueError(f"{self.directory} holds a SAC run with {key}={state[key]!r}, not {value!r}: rerun "
+                                 "with the same options to continue it, or with --retrain to discard it")
+        model = self.model
+        saved = torch.load(folder / "training.pt", weights_only=True)
+        model.policy.load_state_dict(saved["policy"])
+        model.actor.optimizer.load_state_dict(saved["actor_optimizer"])
+        model.critic.optimizer.load_state_dict(saved["critic_optimizer"])
+        model.ent_coef_optimizer.load_state_dict(saved["ent_coef_optimizer"])
+        with torch.no_grad():
+            model.log_ent_coef.copy_(saved["log_ent_coef"])
+        _load_buffer(model.replay_buffer, folder / "replay.npz")
+        model.num_timesteps, model._n_updates = state["num_timesteps"], state["n_updates"]
+        model._episode_num = state["episode_num"]
+        self.history = [tuple(h) for h in state["history"]]
+        self.medium, self.wall_before = state["medium"], state["wall_seconds"]
+        self.resumed_at = state["resumed_at"] + [self.steps]
+        self.saved_as = (self.steps, bool(self.medium))
+        torch.set_rng_state(saved["torch_rng"])
+        np.random.set_state(("MT19937", np.load(folder / "numpy_rng.npy"), *state["numpy_rng"]))
+        model.env.seed(episode_seed(self.seed, self.steps))  # a fresh episode, not the first one again
+        logger.info("%s SAC resumed at step %d from %s", self.task.name, self.steps, folder)
+        return True
+
+    # -------------------------------------------------------------------------- cards
+
+    def card(self, **extra: Any) -> dict[str, Any]:
+        """The policy card: algorithm, every hyper-parameter, steps, wall time, the run's history."""
+        return {"algorithm": "SAC (stable-baselines3 %s)" % _sb3_version(), "policy": "MlpPolicy",
+                "net_arch": SAC_NET_ARCH, **{k: v for k, v in SAC_KWARGS.items()}, "buffer_size": self.model.buffer_size,
+                "seed": self.seed, "learning_starts": self.learning_starts, "train_steps": self.steps,
+                "train_wall_seconds": round(self.wall_seconds(), 1), "resumed_at": list(self.resumed_at),
+                "in_training_eval_episodes": self.eval_episodes, "eval_history": [list(h) for h in self.history], **extra}
+
+    def save_policy(self, name: str, command: str, **extra: Any) -> dict[str, Any]:
+        """Save the current actor as `name` with its card, evaluated on seeded episodes."""
+        card = self.card(command=command, **extra)
+        weights = save_policy(self.model, self.task, name, card)
+        card.update(_sac_policy_card_eval(self.task, weights))
+        save_policy(self.model, self.task, name, card)
+        return card
+
+
+def _sb3_version() -> str:
+    import stable_baselines3
+
+    return stable_baselines3.__version__
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+
+
+_BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def _save_buffer(buffer: Any, path: Path) -> None:
+    """The filled part of an SB3 replay buffer, in insertion order (unrolled if it wrapped)."""
+    n = buffer.size()
+    order = np.arange(n) if not buffer.full else (np.arange(n) + buffer.pos) % buffer.buffer_size
+    np.savez(path, **{name: getattr(buffer, name)[order] for name in _BUFFER_ARRAYS})
+
+
+def _load_buffer(buffer: Any, path: Path) -> None:
+    """Fill `buffer` (possibly larger than the saved one: an expert run continuing a medium run)
+    from `_save_buffer`'s file. The last transition becomes a time-out: its episode ends here."""
+    with np.load(path) as saved:
+        arrays = {name: saved[name] for name in _BUFFER_ARRAYS}
+    n = len(arrays["rewards"])
+    keep = min(n, buffer.buffer_size)
+    for name, values in arrays.items():
+        getattr(buffer, name)[:keep] = values[n - keep:]
+    buffer.pos, buffer.full = keep % buffer.buffer_size, keep == buffer.buffer_size
+    if keep and not buffer.dones[keep - 1].all():
+        buffer.dones[keep - 1], buffer.timeouts[keep - 1] = 1.0, 1.0
+
+
 def train_sac(task: str | TaskSpec, seed: int, stage: str, steps: int, *, medium_target: float | None = None,
               learning_starts: int = 10_000, eval_every: int = 5_000, eval_episodes: int = 5,
-              command: str = "") -> dict[str, Any]:
+              checkpoint_every: int = CHECKPOINT_EVERY, restart: bool = False, command: str = "") -> dict[str, Any]:
     """Train SAC on `task` the D4RL way and save its policies; returns the medium policy's card.
 
     At every evaluation (mean deterministic return over `eval_episodes`) the first time the
@@ -413,63 +679,63 @@ def train_sac(task: str | TaskSpec, seed: int, stage: str, steps: int, *, medium
     target was not reached, the final policy is the medium one and both cards say so). With
     `stage="expert"` it continues to `steps` steps and saves `sac-expert`.
 
+    Resumable: every `checkpoint_every` steps, at the medium point and at the end the run is
+    checkpointed (`_SACRun`), and a later call continues the latest checkpoint unless `restart`.
+    So rerunning an interrupted command continues it, and `expert` continues the `medium` run.
+
     Runs torch with one intra-op thread (restored afterwards): SAC's 256-wide MLP gains nothing
     from more, and on a shared 2-core machine extra threads spin and ran it several times slower.
     """
-    from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.monitor import Monitor
 
     task = get_task(task)
     target = medium_target if medium_target is not None else task.references.expert / 3.0
-    env = Monitor(_SingleKey(make_env(task, seed=seed), "state"))
-    eval_env = Monitor(_SingleKey(make_env(task, seed=seed + 1_000_003), "state"))
-    model = SAC("MlpPolicy", env, learning_starts=learning_starts, seed=seed, verbose=0,
-                policy_kwargs={"net_arch": SAC_NET_ARCH}, buffer_size=max(steps, 1))
-    history: list[tuple[int, float]] = []
-    medium: dict[str, Any] = {}
+    run = _SACRun(task, seed, steps, learning_starts, eval_episodes)
+    if restart:
+        shutil.rmtree(run.directory, ignore_errors=True)
+    elif run.resume() and stage == "medium" and run.medium:
+        return run.medium
 
-    def card(eval_return: float | None, **extra: Any) -> dict[str, Any]:
-        return {"algorithm": "SAC", "policy": "MlpPolicy", "net_arch": SAC_NET_ARCH, "seed": seed,
-                "learning_starts": learning_starts, "train_steps": model.num_timesteps, "eval_return": eval_return,
-                "eval_episodes": eval_episodes, "eval_history": list(history), "command": command, **extra}
-
-    def save_medium(eval_return: float, reached: bool) -> None:
-        medium.update(card(eval_return, medium_target=target, target_reached=reached))
-        medium["path"] = str(save_policy(model, task, "sac-medium", medium))
-        replay = _replay_episodes(model.replay_buffer, model.policy, task)
+    def save_medium(reached: bool) -> None:
+        run.medium = run.save_policy("sac-medium", command, medium_target=target, target_reached=reached,
+                                     in_training_eval_return=run.history[-1][1] if run.history else None)
+        replay = _replay_episodes(run.model.replay_buffer, run.model.policy, task)
         save_episodes(task, "medium-replay", replay, {
-            "source": {"kind": "sac replay buffer", **medium}, "seed": seed, "command": command,
-            "sizes": {"unit": "steps", "requested": model.num_timesteps, "full_size": "the buffer up to medium",
+            "source": {"kind": "sac replay buffer", **run.medium}, "seed": seed, "command": command,
+            "sizes": {"unit": "steps", "requested": run.steps, "full_size": "the buffer up to medium",
                       "full_size_source": "D4RL medium-replay (0.2M to 0.4M transitions on the v2 locomotion tasks)",
-                      "caveat": None if reached else f"SAC stopped after {model.num_timesteps} steps without reaching "
+                      "caveat": None if reached else f"SAC stopped after {run.steps} steps without reaching "
                       f"the medium target {target:.1f}: the buffer of a shorter run than D4RL's"}})
+        run.checkpoint()
 
     class Checkpoints(BaseCallback):
         def _on_step(self) -> bool:
+            if self.num_timesteps % checkpoint_every == 0:
+                run.checkpoint()
             if self.num_timesteps % eval_every:
                 return True
-            history.append((self.num_timesteps, _evaluate(model, eval_env, eval_episodes)))
-            logger.info("%s SAC step %d: eval return %.1f", task.name, *history[-1])
-            if not medium and history[-1][1] >= target:
-                save_medium(history[-1][1], True)
+            run.history.append((self.num_timesteps, _evaluate(run.model, run.eval_env, eval_episodes)))
+            logger.info("%s SAC step %d: eval return %.1f (%.0f s)", task.name, *run.history[-1], run.wall_seconds())
+            if not run.medium and run.history[-1][1] >= target:
+                save_medium(True)
                 return stage != "medium"
             return True
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        model.learn(steps, callback=Checkpoints())
+        if run.steps < steps and not (stage == "medium" and run.medium):
+            run.model.learn(steps - run.steps, callback=Checkpoints(), reset_num_timesteps=False)
+        if not run.medium:
+            logger.warning("%s: SAC reached no eval return of %.1f in %d steps; the final policy is saved as the "
+                           "medium policy", task.name, target, run.steps)
+            save_medium(False)
+        if stage == "expert":
+            run.save_policy("sac-expert", command)
+        run.checkpoint()
     finally:
         torch.set_num_threads(threads)
-    final_return = None if medium and stage == "medium" else _evaluate(model, eval_env, eval_episodes)
-    if not medium:
-        logger.warning("%s: SAC reached no eval return of %.1f in %d steps (last %.1f); the final policy "
-                       "is saved as the medium policy", task.name, target, model.num_timesteps, final_return)
-        save_medium(final_return, False)
-    if stage == "expert":
-        save_policy(model, task, "sac-expert", card(final_return))
-    return medium
+    return run.medium
 
 
 def train_ppo(task: str | TaskSpec, seed: int, steps: int, *, command: str = "") -> Path:
@@ -549,7 +815,7 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
             raise ValueError("medium-replay is the SAC replay buffer up to the medium policy: its size is set by "
                              "train_steps (--train-steps) and the medium target, not by episodes/steps")
         train_sac(task, seed, "medium", budget, medium_target=medium_target, learning_starts=learning_starts,
-                  command=command)
+                  restart=retrain, command=command)
         return dataset_dir(task, quality)
     policy, source = _policy_for(task, quality, seed, budget, epsilon, medium_target, learning_starts, retrain,
                                  command)
@@ -583,18 +849,19 @@ def _policy_for(task: TaskSpec, quality: str, seed: int, budget: int | None, eps
         return PolicySpec("random"), {"kind": "random", "description": "uniform random actions"}
     if task.domain == "babyai":
         return PolicySpec("babyai-bot"), {"kind": "babyai-bot", "description": "minigrid.utils.baby_ai_bot.BabyAIBot"}
-    if task.domain == "atari":
-        weights, _ = _policy_paths(task, "ppo")
-        if retrain or not weights.is_file():
+    name = "ppo" if task.domain == "atari" else f"sac-{quality}"
+    weights = None if retrain else find_policy(task, name)
+    if weights is None:
+        if task.domain == "atari":
             train_ppo(task, seed, budget, command=command)
-        return (PolicySpec("ppo", str(weights), epsilon=epsilon, deterministic=True),
-                {"kind": "ppo", "path": str(weights), "epsilon": epsilon, **policy_card(task, "ppo")})
-    name = f"sac-{quality}"
-    weights, _ = _policy_paths(task, name)
-    if retrain or not weights.is_file():
-        train_sac(task, seed, quality, budget, medium_target=medium_target, learning_starts=learning_starts,
-                  command=command)
-    return PolicySpec("sac", str(weights)), {"kind": "sac", "path": str(weights), **policy_card(task, name)}
+        else:
+            train_sac(task, seed, quality, budget, medium_target=medium_target, learning_starts=learning_starts,
+                      restart=retrain, command=command)
+        weights = _policy_paths(task, name)[0]
+    card = {"kind": name.split("-")[0], **_read_card(weights), "path": str(weights)}
+    if task.domain == "atari":
+        return PolicySpec("ppo", str(weights), epsilon=epsilon, deterministic=True), {**card, "epsilon": epsilon}
+    return PolicySpec("sac", str(weights)), card
 
 
 # ----------------------------------------------------------------------------------------------
