@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import datasets
 import numpy as np
@@ -126,6 +127,77 @@ def test_short_sac_run_gives_medium_replay_and_a_reloadable_policy():
     collectors.collect("mujoco/hopper", "medium", episodes=1, seed=0, max_episode_steps=50)
     card = load_card("mujoco/hopper", "medium")
     assert card["source"]["kind"] == "sac" and card["source"]["train_steps"] == 800
+
+
+_TINY_SAC = dict(learning_starts=100, eval_every=200, eval_episodes=1, checkpoint_every=300, medium_target=1e9)
+
+
+def _latest_checkpoint() -> Path:
+    run = collectors.policy_dir("mujoco/hopper") / "sac-run"
+    return run / (run / "LATEST").read_text().strip()
+
+
+@pytest.mark.slow
+def test_interrupted_sac_run_continues_from_its_checkpoint(monkeypatch):
+    """Killed at step 400 after a checkpoint at 300, the same call again starts at exactly the
+    checkpointed weights and buffer, ends at the requested 600 steps and says where it resumed."""
+    evaluate = collectors._evaluate
+
+    def interrupt_at_400(model, env, episodes):
+        if model.num_timesteps == 400:
+            raise KeyboardInterrupt
+        return evaluate(model, env, episodes)
+
+    monkeypatch.setattr(collectors, "_evaluate", interrupt_at_400)
+    with pytest.raises(KeyboardInterrupt):
+        collectors.train_sac("mujoco/hopper", 0, "expert", 600, **_TINY_SAC)
+    folder = _latest_checkpoint()
+    assert json.loads((folder / "state.json").read_text())["num_timesteps"] == 300
+    checkpointed = torch.load(folder / "training.pt", weights_only=True)["policy"]
+    with np.load(folder / "replay.npz") as replay:
+        first = {k: replay[k] for k in ("observations", "actions", "timeouts")}
+    (folder.parent / "step-999-0.tmp").mkdir()  # a half-written checkpoint of a killed run is never read
+
+    resumed = {}
+    resume = collectors._SACRun.resume
+
+    def spy(run):
+        resumed["ok"] = resume(run)
+        resumed["policy"] = {k: v.clone() for k, v in run.model.policy.state_dict().items()}
+        return resumed["ok"]
+
+    monkeypatch.setattr(collectors, "_evaluate", evaluate)
+    monkeypatch.setattr(collectors._SACRun, "resume", spy)
+    collectors.train_sac("mujoco/hopper", 0, "expert", 600, **_TINY_SAC)
+    assert resumed["ok"] is True and all(torch.equal(resumed["policy"][k], v) for k, v in checkpointed.items())
+    card = collectors.policy_card(get_task("mujoco/hopper"), "sac-expert")
+    assert card["train_steps"] == 600 and card["resumed_at"] == [300]
+    assert [step for step, _ in card["eval_history"]] == [200, 400, 600]
+    assert card["eval"]["episodes"] == 10 and len(card["eval"]["returns"]) == 10
+    with np.load(_latest_checkpoint() / "replay.npz") as replay:
+        assert len(replay["actions"]) == 600
+        assert np.array_equal(replay["observations"][:300], first["observations"])
+        assert replay["timeouts"][299] == 1 and first["timeouts"][299] == 0  # the cut episode ends as truncated
+    latest = _latest_checkpoint()
+    assert sorted(p.name for p in latest.parent.iterdir()) == sorted(["LATEST", latest.name])  # old ones removed
+
+
+@pytest.mark.slow
+def test_collect_rolls_out_a_shipped_policy_without_training(tmp_path, monkeypatch):
+    """A policy shipped in pretrained/behaviour/ is used as is on a fresh home: no SAC run."""
+    monkeypatch.setenv("GENERALIST_HOME", str(tmp_path / "trainer"))
+    collectors.train_sac("mujoco/hopper", 0, "medium", 300, **_TINY_SAC)
+    monkeypatch.setenv("GENERALIST_PRETRAINED", str(tmp_path / "pretrained"))
+    shipped = collectors.ship_policy("mujoco/hopper", "sac-medium", "generalist collect --retrain")
+    assert shipped == tmp_path / "pretrained" / "behaviour" / "mujoco-hopper"
+    assert "over 10 episodes seeded 100000..100009" in (shipped / "sac-medium.md").read_text()
+
+    monkeypatch.setenv("GENERALIST_HOME", str(tmp_path / "user"))
+    monkeypatch.setattr(collectors, "train_sac", lambda *a, **k: pytest.fail("trained although a policy is shipped"))
+    collectors.collect("mujoco/hopper", "medium", episodes=2, seed=0, max_episode_steps=30)
+    source = load_card("mujoco/hopper", "medium")["source"]
+    assert source["path"] == str(shipped / "sac-medium.safetensors") and source["train_steps"] == 300
+    assert source["retrain_command"] == "generalist collect --retrain"
 
 
 @pytest.mark.slow

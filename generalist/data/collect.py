@@ -686,8 +686,6 @@ def train_sac(task: str | TaskSpec, seed: int, stage: str, steps: int, *, medium
     Runs torch with one intra-op thread (restored afterwards): SAC's 256-wide MLP gains nothing
     from more, and on a shared 2-core machine extra threads spin and ran it several times slower.
     """
-    from stable_baselines3.common.callbacks import BaseCallback
-
     task = get_task(task)
     target = medium_target if medium_target is not None else task.references.expert / 3.0
     run = _SACRun(task, seed, steps, learning_starts, eval_episodes)
@@ -708,24 +706,25 @@ def train_sac(task: str | TaskSpec, seed: int, stage: str, steps: int, *, medium
                       f"the medium target {target:.1f}: the buffer of a shorter run than D4RL's"}})
         run.checkpoint()
 
-    class Checkpoints(BaseCallback):
-        def _on_step(self) -> bool:
-            if self.num_timesteps % checkpoint_every == 0:
-                run.checkpoint()
-            if self.num_timesteps % eval_every:
-                return True
-            run.history.append((self.num_timesteps, _evaluate(run.model, run.eval_env, eval_episodes)))
-            logger.info("%s SAC step %d: eval return %.1f (%.0f s)", task.name, *run.history[-1], run.wall_seconds())
-            if not run.medium and run.history[-1][1] >= target:
-                save_medium(True)
-                return stage != "medium"
-            return True
+    def evaluate() -> None:
+        run.history.append((run.steps, _evaluate(run.model, run.eval_env, eval_episodes)))
+        logger.info("%s SAC step %d: eval return %.1f (%.0f s)", task.name, *run.history[-1], run.wall_seconds())
+        if not run.medium and run.history[-1][1] >= target:
+            save_medium(True)
 
+    # learn() in chunks: between two calls the step count, the buffer and the gradient updates
+    # agree (inside a callback the step's transition is not stored yet), so that is where the run
+    # is evaluated and checkpointed. SB3 continues the episode in progress across the calls.
+    chunk = math.gcd(eval_every, checkpoint_every)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        if run.steps < steps and not (stage == "medium" and run.medium):
-            run.model.learn(steps - run.steps, callback=Checkpoints(), reset_num_timesteps=False)
+        while run.steps < steps and not (stage == "medium" and run.medium):
+            run.model.learn(min(chunk - run.steps % chunk, steps - run.steps), reset_num_timesteps=False)
+            if run.steps % eval_every == 0:
+                evaluate()
+            if run.steps % checkpoint_every == 0:
+                run.checkpoint()
         if not run.medium:
             logger.warning("%s: SAC reached no eval return of %.1f in %d steps; the final policy is saved as the "
                            "medium policy", task.name, target, run.steps)
