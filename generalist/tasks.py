@@ -185,12 +185,18 @@ class EvalProtocol:
 
 @dataclass(frozen=True)
 class References:
-    """Reference returns for normalised scores, and where they come from."""
+    """Reference returns for normalised scores, and where they come from.
+
+    `measured_random` is a uniform random policy's mean return measured here through the
+    evaluation harness on the card's own environment, kept beside a `random` taken from elsewhere
+    (MuJoCo: D4RL's v2 minimum, for comparability with published scores) so the gap is visible.
+    """
 
     random: float
     source: str
     expert: float | None = None
     human: float | None = None
+    measured_random: float | None = None
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "<dict>") -> References:
@@ -200,13 +206,15 @@ class References:
             source=f.get("source", str),
             expert=f.get("expert", float, None),
             human=f.get("human", float, None),
+            measured_random=f.get("measured_random", float, None),
         )
         f.done()
         return refs
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"random": self.random}
-        out.update({k: v for k, v in (("expert", self.expert), ("human", self.human)) if v is not None})
+        out.update({k: v for k, v in (("expert", self.expert), ("human", self.human),
+                                      ("measured_random", self.measured_random)) if v is not None})
         out["source"] = self.source
         return out
 

@@ -75,7 +75,9 @@ def test_summary_normalised_score_and_success_on_hand_numbers():
     runs = [{"seed": i, "target": 1.0, "return": r, "length": 5, "success": evaluation.success(babyai, r)}
             for i, r in enumerate([0.0, 0.5, 0.9, 0.0])]
     summary = summarize(babyai, runs)
-    assert summary["success_rate"] == 0.5 and summary["normalized_score"] == pytest.approx(35.0)
+    random = babyai.references.random  # measured random return: 0 returns score below 0
+    assert summary["success_rate"] == 0.5
+    assert summary["normalized_score"] == pytest.approx(100 * (0.35 - random) / (1 - random))
 
 
 def test_heldout_split_is_seeded_disjoint_and_complete():

@@ -41,12 +41,16 @@ def test_action_spaces_and_references_of_the_cards():
         assert get_task(name).action_space == ActionSpec("discrete", n=count)
     for name in EXPECTED["babyai"]:
         assert get_task(name).action_space.n == 7
-        assert (get_task(name).references.random, get_task(name).references.expert) == (0.0, 1.0)
+        references = get_task(name).references  # random: measured through the harness (JAT)
+        assert references.expert == 1.0 and 0.0 < references.random < 0.2 and "harness" in references.source
     hopper = get_task("mujoco/hopper")
     assert hopper.action_space == ActionSpec("continuous", dim=3, low=(-1.0,) * 3, high=(1.0,) * 3)
     assert hopper.state_dim == 11 and len(hopper.observation["entries"]) == 11
-    assert (hopper.references.random, hopper.references.expert) == (-20.272305, 3234.3)
-    assert get_task("atari/breakout").references.human == 30.5
+    assert (hopper.references.random, hopper.references.expert) == (-20.272305, 3234.3)  # D4RL v2
+    assert hopper.references.measured_random == 13.3  # v5, measured here
+    breakout, pong = get_task("atari/breakout").references, get_task("atari/pong").references
+    assert (breakout.random, breakout.human, pong.random, pong.human) == (1.7, 30.5, -20.7, 14.6)
+    assert "dqn_zoo" in pong.source
 
 
 def test_round_trip_through_json():
@@ -104,7 +108,9 @@ def test_normalized_score_on_hand_numbers():
     assert pong.normalized_score(14.6) == pytest.approx(100.0)  # human, not expert, for Atari
     assert pong.normalized_score(-20.7) == pytest.approx(0.0)
     assert pong.normalized_score(-3.05) == pytest.approx(50.0)
-    np.testing.assert_allclose(babyai.normalized_score(np.array([0.0, 0.25, 1.0])), [0.0, 25.0, 100.0])
+    random = babyai.references.random  # GoToLocal's measured random return, 0.1376
+    np.testing.assert_allclose(babyai.normalized_score(np.array([random, (1 + random) / 2, 1.0])), [0.0, 50.0, 100.0])
+    assert babyai.normalized_score(0.0) < 0  # a policy that never succeeds is below random
 
 
 def test_discrete_action_validation():

@@ -22,5 +22,6 @@ references:
   random: 307.3
   human: 6951.6
   expert: 2096.5
-  source: 'random and human: DQN Nature / Agent57 table (Mnih et al. 2015, Badia et al. 2020); expert:
-    PPO at 40M frames (Schulman et al. 2017, appendix B)'
+  source: 'random and human: the Atari-57 table of DQN Zoo (dqn_zoo/atari_data.py, google-deepmind/dqn_zoo),
+    as used by Agent57 (Badia et al. 2020): 30 no-op starts, no sticky actions, so not this card''s v5 protocol;
+    expert: PPO at 40M frames (Schulman et al. 2017, appendix B), for information only'

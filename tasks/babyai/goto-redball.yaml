@@ -17,7 +17,9 @@ evaluation:
   target_returns: [1.0]
   seed_base: 100000
 references:
-  random: 0.0
+  random: 0.1720
   expert: 1.0
-  source: BabyAI success reward is 1 - 0.9 * steps / max_steps, so 1 bounds any return and a random policy
-    is taken as 0 (Chevalier-Boisvert et al. 2019)
+  source: 'random: a uniform random policy''s mean return through the evaluation harness, the JAT convention
+    (1000 episodes, seeds 100000..100999, success rate 0.284; generalist evaluate
+    --policy random --tasks babyai/goto-redball --episodes 1000). expert: 1, the bound on any return, as BabyAI''s success
+    reward is 1 - 0.9 * steps / max_steps (Chevalier-Boisvert et al. 2019)'

@@ -23,5 +23,8 @@ evaluation:
 references:
   random: -20.272305
   expert: 3234.3
-  source: D4RL REF_MIN_SCORE / REF_MAX_SCORE (Fu et al. 2020) for the v2 environment; v5 dynamics are
-    close to v2 but not identical
+  measured_random: 13.3
+  source: 'random and expert: D4RL REF_MIN_SCORE / REF_MAX_SCORE (Fu et al. 2020), measured on the v2
+    environment and kept for comparability with published D4RL-normalised scores; v5 dynamics are close to
+    v2 but not identical. measured_random: uniform random policy on this v5 card, 100 episodes through the
+    harness (generalist evaluate --policy random --episodes 100, seeds 100000..100099)'
