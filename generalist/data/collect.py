@@ -488,11 +488,14 @@ def seeded_evaluation(task: str | TaskSpec, spec: PolicySpec, episodes: int = CA
     (`seed_base + i` of the task card), rolled out by the same code as the collections.
 
     This is the number a policy card reports: reproducible from the card alone, unlike the quick
-    in-training evaluations that only decide when to stop.
+    in-training evaluations that only decide when to stop. The rollouts seed torch per episode;
+    the caller's torch random state is restored, so evaluating inside a training run leaves the
+    run's random stream alone.
     """
     task = get_task(task)
     seeds = [task.evaluation.seed_base + i for i in range(episodes)]
-    returns = [float(np.sum(e["rewards"])) for e in _Roller(task.name, spec, None).run(seeds)]
+    with torch.random.fork_rng():
+        returns = [float(np.sum(e["rewards"])) for e in _Roller(task.name, spec, None).run(seeds)]
     return {"episodes": episodes, "seeds": f"{seeds[0]}..{seeds[-1]}", "deterministic": spec.deterministic,
             "mean": float(np.mean(returns)), "std": float(np.std(returns)), "min": min(returns),
             "max": max(returns), "returns": [round(r, 1) for r in returns]}
