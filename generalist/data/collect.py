@@ -511,11 +511,11 @@ def _sac_policy_card_eval(task: TaskSpec, weights: Path) -> dict[str, Any]:
 class _SACRun:
     """One resumable SAC training run of a task, checkpointed under `<home>/policies/<task>/sac-run/`.
 
-    A checkpoint is a folder `step-<N>/` holding the policy, target critics, the three optimisers,
+    A checkpoint is a folder `step-<N>-<time>/` holding the policy, target critics, the three optimisers,
     the entropy coefficient and the torch / numpy random states (`training.pt`, loaded with
     `weights_only=True`: no pickle), the filled part of the replay buffer (`replay.npz`) and the
     run's bookkeeping (`state.json`: steps, evaluation history, medium card, wall time). It is
-    written to `step-<N>.tmp/`, renamed, and only then named by the `LATEST` file (itself replaced
+    written to `<folder>.tmp/`, renamed, and only then named by the `LATEST` file (itself replaced
     atomically), so a kill at any point leaves the previous checkpoint usable.
 
     What a resume cannot restore is the environment's state: the episode in progress at the
