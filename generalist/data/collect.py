@@ -523,11 +523,13 @@ class _SACRun:
     which SAC bootstraps through) and the environment restarts from a reset seeded by the step.
     """
 
-    def __init__(self, task: TaskSpec, seed: int, buffer_size: int, learning_starts: int, eval_episodes: int) -> None:
+    def __init__(self, task: TaskSpec, seed: int, buffer_size: int, learning_starts: int, eval_every: int,
+                 eval_episodes: int) -> None:
         from stable_baselines3 import SAC
         from stable_baselines3.common.monitor import Monitor
 
-        self.task, self.seed, self.learning_starts, self.eval_episodes = task, seed, learning_starts, eval_episodes
+        self.task, self.seed, self.learning_starts = task, seed, learning_starts
+        self.eval_every, self.eval_episodes = eval_every, eval_episodes
         self.directory = policy_dir(task) / "sac-run"
         env = Monitor(_SingleKey(make_env(task, seed=seed), "state"))
         self.eval_env = Monitor(_SingleKey(make_env(task, seed=seed + 1_000_003), "state"))
@@ -621,7 +623,8 @@ class _SACRun:
         """The policy card: algorithm, every hyper-parameter, steps, wall time, the run's history."""
         return {"algorithm": "SAC (stable-baselines3 %s)" % _sb3_version(), "policy": "MlpPolicy",
                 "net_arch": SAC_NET_ARCH, **{k: v for k, v in SAC_KWARGS.items()}, "buffer_size": self.model.buffer_size,
-                "seed": self.seed, "learning_starts": self.learning_starts, "train_steps": self.steps,
+                "seed": self.seed, "learning_starts": self.learning_starts, "eval_every": self.eval_every,
+                "train_steps": self.steps,
                 "train_wall_seconds": round(self.wall_seconds(), 1), "resumed_at": list(self.resumed_at),
                 "in_training_eval_episodes": self.eval_episodes, "eval_history": [list(h) for h in self.history], **extra}
 
@@ -691,7 +694,7 @@ def train_sac(task: str | TaskSpec, seed: int, stage: str, steps: int, *, medium
     """
     task = get_task(task)
     target = medium_target if medium_target is not None else task.references.expert / 3.0
-    run = _SACRun(task, seed, steps, learning_starts, eval_episodes)
+    run = _SACRun(task, seed, steps, learning_starts, eval_every, eval_episodes)
     if restart:
         shutil.rmtree(run.directory, ignore_errors=True)
     elif run.resume() and stage == "medium" and run.medium:
@@ -785,7 +788,7 @@ def _command(task: TaskSpec, quality: str, options: dict[str, Any]) -> str:
 def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, steps: int | None = None,
             seed: int = 0, workers: int = 1, full: bool = False, max_episode_steps: int | None = None,
             epsilon: float = 0.05, train_steps: int | None = None, medium_target: float | None = None,
-            learning_starts: int = 10_000, retrain: bool = False) -> Path:
+            learning_starts: int = 10_000, eval_every: int = 5_000, retrain: bool = False) -> Path:
     """Collect the `quality` dataset of `task` and save it with its data card; returns its directory.
 
     Args:
@@ -797,6 +800,8 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
         train_steps: behaviour-policy training budget (default `TRAINING`, or its full size).
         medium_target: SAC return at which the medium policy is taken (default expert / 3).
         learning_starts: SAC's random-action warm-up steps.
+        eval_every: SAC's in-training evaluation interval, the granularity at which the medium
+            point is found (Hopper's return can double within 5,000 steps).
         retrain: train the behaviour policy even if a saved one exists.
     """
     task = get_task(task)
@@ -807,8 +812,10 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
     command = _command(task, quality, dict(
         episodes=episodes, steps=steps, seed=seed, workers=workers, full=full, max_episode_steps=max_episode_steps,
         epsilon=epsilon if task.domain == "atari" and quality == "expert" else None, train_steps=train_steps,
-        medium_target=medium_target, learning_starts=learning_starts if task.domain == "mujoco" and quality != "random"
-        else None, retrain=retrain))
+        **(dict(medium_target=medium_target, learning_starts=learning_starts, eval_every=eval_every)
+           if task.domain == "mujoco" and quality != "random" else {}), retrain=retrain))
+    sac = dict(medium_target=medium_target, learning_starts=learning_starts, eval_every=eval_every, restart=retrain,
+               command=command)
     training = TRAINING.get((task.domain, quality if quality != "medium-replay" else "medium"))
     budget = train_steps or (training and (training.full if full else training.default))
 
@@ -816,11 +823,9 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
         if episodes is not None or steps is not None:
             raise ValueError("medium-replay is the SAC replay buffer up to the medium policy: its size is set by "
                              "train_steps (--train-steps) and the medium target, not by episodes/steps")
-        train_sac(task, seed, "medium", budget, medium_target=medium_target, learning_starts=learning_starts,
-                  restart=retrain, command=command)
+        train_sac(task, seed, "medium", budget, **sac)
         return dataset_dir(task, quality)
-    policy, source = _policy_for(task, quality, seed, budget, epsilon, medium_target, learning_starts, retrain,
-                                 command)
+    policy, source = _policy_for(task, quality, seed, budget, epsilon, retrain, sac)
     size = SIZES[(task.domain, quality)]
     if episodes is None and steps is None:
         episodes, steps = (size.full if full else size.default, None) if size.unit == "episodes" else \
@@ -843,10 +848,10 @@ def _sizes_card(unit: str, requested: int, size: Size) -> dict[str, Any]:
             f"full size {size.full} {size.unit}, `--full`)"}
 
 
-def _policy_for(task: TaskSpec, quality: str, seed: int, budget: int | None, epsilon: float,
-                medium_target: float | None, learning_starts: int, retrain: bool,
-                command: str) -> tuple[PolicySpec, dict[str, Any]]:
-    """The rollout policy of a quality (training it if needed) and its description for the card."""
+def _policy_for(task: TaskSpec, quality: str, seed: int, budget: int | None, epsilon: float, retrain: bool,
+                sac: dict[str, Any]) -> tuple[PolicySpec, dict[str, Any]]:
+    """The rollout policy of a quality (training it if needed) and its description for the card;
+    `sac` holds `train_sac`'s options (and the command, which PPO's card records too)."""
     if quality == "random":
         return PolicySpec("random"), {"kind": "random", "description": "uniform random actions"}
     if task.domain == "babyai":
@@ -855,10 +860,9 @@ def _policy_for(task: TaskSpec, quality: str, seed: int, budget: int | None, eps
     weights = None if retrain else find_policy(task, name)
     if weights is None:
         if task.domain == "atari":
-            train_ppo(task, seed, budget, command=command)
+            train_ppo(task, seed, budget, command=sac["command"])
         else:
-            train_sac(task, seed, quality, budget, medium_target=medium_target, learning_starts=learning_starts,
-                      restart=retrain, command=command)
+            train_sac(task, seed, quality, budget, **sac)
         weights = _policy_paths(task, name)[0]
     card = {"kind": name.split("-")[0], **_read_card(weights), "path": str(weights)}
     if task.domain == "atari":
@@ -889,6 +893,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--train-steps", type=int, help="behaviour-policy training budget")
     parser.add_argument("--medium-target", type=float, help="SAC medium return (default: expert reference / 3)")
     parser.add_argument("--learning-starts", type=int, default=10_000, help="SAC random warm-up steps")
+    parser.add_argument("--eval-every", type=int, default=5_000, help="SAC evaluation interval: the medium point's "
+                        "granularity")
     parser.add_argument("--retrain", action="store_true", help="retrain the behaviour policy even if saved")
     return parser
 
