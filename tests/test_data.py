@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from generalist._specs import spec_dir
 from generalist.data import (
     DatasetValidationError,
     EpisodeTable,
@@ -26,6 +27,7 @@ from generalist.data import (
     save_episodes,
 )
 from generalist.data import collect as collectors
+from generalist.envs import make_env
 from generalist.tasks import get_task
 
 
@@ -198,6 +200,25 @@ def test_collect_rolls_out_a_shipped_policy_without_training(tmp_path, monkeypat
     source = load_card("mujoco/hopper", "medium")["source"]
     assert source["path"] == str(shipped / "sac-medium.safetensors") and source["train_steps"] == 300
     assert source["retrain_command"] == "generalist collect --retrain"
+
+
+def test_the_shipped_policy_cards_are_complete_and_their_weights_load():
+    """Every policy committed under pretrained/behaviour/ names its task, says how it was trained
+    and how well it did on at least 10 seeded episodes, and its weights load into its network."""
+    root = spec_dir("pretrained") / "behaviour"
+    cards = sorted(root.glob("*/*.json"))
+    assert cards, f"no shipped policy card under {root}"
+    for path in cards:
+        card = json.loads(path.read_text())
+        task = get_task(card["task"])
+        assert path.parent.name == task.name.replace("/", "-") and path.stem == card["name"]
+        assert {"algorithm", "train_steps", "train_wall_seconds", "command", "retrain_command"} <= card.keys()
+        assert card["eval"]["episodes"] >= 10 and len(card["eval"]["returns"]) == card["eval"]["episodes"]
+        assert card["eval"]["mean"] == pytest.approx(np.mean(card["eval"]["returns"]), abs=0.1)
+        weights = path.with_suffix(".safetensors")
+        assert weights.stat().st_size < 5_000_000 and path.with_suffix(".md").is_file()
+        spec = collectors.PolicySpec(card["name"].split("-")[0], str(weights))
+        collectors.load_policy(spec, task, make_env(task).action_space)
 
 
 @pytest.mark.slow

@@ -447,7 +447,8 @@ def _policy_markdown(card: dict[str, Any]) -> str:
         if key in card:
             e = card[key]
             lines.append(f"- evaluation, {label}: {e['mean']:.1f} +- {e['std']:.1f} (min {e['min']:.1f}, max "
-                         f"{e['max']:.1f}) over {e['episodes']} episodes seeded {e['seeds']}")
+                         f"{e['max']:.1f}; normalised {get_task(card['task']).normalized_score(e['mean']):.1f}) over "
+                         f"{e['episodes']} episodes seeded {e['seeds']}")
     lines += [f"- trained by: `{card['command']}`", f"- retrain from nothing: `{card['retrain_command']}`", ""]
     return "\n".join(lines)
 
