@@ -38,6 +38,8 @@ import numpy as np
 import torch
 from minigrid.core.constants import COLOR_TO_IDX, OBJECT_TO_IDX, STATE_TO_IDX
 
+from .errors import InvalidValueError, UnknownNameError
+
 from generalist._specs import spec_dir
 from generalist.io import atomic_write_text
 from generalist.tasks import TaskSpec, get_task
@@ -55,7 +57,7 @@ FRAME_SIZE = 84
 VIEW_SIZE = 7
 #: Number of ids per BabyAI image channel (object, colour, state), from minigrid's tables.
 GRID_CHANNEL_SIZES = (len(OBJECT_TO_IDX), len(COLOR_TO_IDX), len(STATE_TO_IDX))
-_CHANNEL_NAMES = ("object", "colour", "state")
+GRID_CHANNEL_NAMES = ("object", "colour", "state")
 _WORD = re.compile(r"[^\W_]+")  # punctuation and whitespace separate words and are dropped
 _MISSION_CACHE_SIZE = 65536  # distinct missions kept; the cache is emptied when full
 _CONFIG_KEYS = ("patch_size", "entries_per_patch", "grid_mode", "max_mission_words", "tasks", "vocabulary", "normalization")
@@ -124,14 +126,14 @@ class UnifiedTokenizer:
         specs = [get_task(t) for t in tasks]
         self.tasks: dict[str, TaskSpec] = {t.name: t for t in specs}
         if len(self.tasks) != len(specs):
-            raise ValueError(f"tasks must be distinct, got {[t.name for t in specs]}")
+            raise InvalidValueError(f"tasks must be distinct, got {[t.name for t in specs]}")
         if patch_size not in PATCH_SIZES:
-            raise ValueError(f"patch_size must be one of {PATCH_SIZES}, got {patch_size}")
+            raise InvalidValueError(f"patch_size must be one of {PATCH_SIZES}, got {patch_size}")
         if grid_mode not in GRID_MODES:
-            raise ValueError(f"grid_mode must be one of {GRID_MODES}, got {grid_mode!r}")
+            raise InvalidValueError(f"grid_mode must be one of {GRID_MODES}, got {grid_mode!r}")
         for name, value in (("entries_per_patch", entries_per_patch), ("max_mission_words", max_mission_words)):
             if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+                raise InvalidValueError(f"{name} must be a positive integer, got {value!r}")
         self.patch_size, self.entries_per_patch = patch_size, entries_per_patch
         self.grid_mode, self.max_mission_words = grid_mode, max_mission_words
         self.vocabulary = list(vocabulary) if vocabulary is not None else _load_vocabulary(spec_dir("tokenizers") / "babyai_vocab.json")
@@ -270,7 +272,7 @@ class UnifiedTokenizer:
         image = _checked(spec.name, "image", observations["image"], "uint8", (VIEW_SIZE, VIEW_SIZE, 3))
         lead = tuple(image.shape[:-3])
         cells = image.reshape(*lead, VIEW_SIZE * VIEW_SIZE, 3).to(torch.int64)
-        for channel, (size, name) in enumerate(zip(GRID_CHANNEL_SIZES, _CHANNEL_NAMES)):
+        for channel, (size, name) in enumerate(zip(GRID_CHANNEL_SIZES, GRID_CHANNEL_NAMES)):
             bad = cells[..., channel] >= size
             if bad.any():
                 index = _first_index(bad)
@@ -396,7 +398,7 @@ class UnifiedTokenizer:
             path = spec_dir("tokenizers") / f"{spec}.json"
         if not path.is_file():
             known = sorted(p.stem for p in spec_dir("tokenizers").glob("*.json"))
-            raise KeyError(f"unknown tokenizer spec {str(spec)!r}; files in tokenizers/: {', '.join(known)}")
+            raise UnknownNameError(f"unknown tokenizer spec {str(spec)!r}; files in tokenizers/: {', '.join(known)}")
         with open(path, encoding="utf-8") as fh:
             settings = json.load(fh)
         settings.pop("description", None)
@@ -404,6 +406,22 @@ class UnifiedTokenizer:
             settings["vocabulary"] = _load_vocabulary(path.parent / settings["vocabulary"])
         settings.update(overrides)
         return cls(tasks, **settings)
+
+
+def trim_unused_words(observations: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Drop the mission word slots that no mission of this batch uses (BabyAI only).
+
+    Missions are padded to `max_mission_words` (32) but BabyAI's are 4 to 14 words long, so up to
+    half of each grid observation's perceiving tokens would be padding. The model masks padded
+    words, so the result is the same, only cheaper. This runs where the batch is made (the
+    collator, the rollout), on the host, so the model's forward pass has no data-dependent shape.
+    """
+    if "mission_mask" not in observations:
+        return dict(observations)
+    used = observations["mission_mask"].reshape(-1, observations["mission_mask"].shape[-1]).any(0)
+    n_words = int(used.nonzero().max()) + 1 if bool(used.any()) else 0
+    return {**observations, "mission": observations["mission"][..., :n_words],
+            "mission_mask": observations["mission_mask"][..., :n_words]}
 
 
 def _load_vocabulary(path: Path) -> list[str]:
