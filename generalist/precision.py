@@ -18,9 +18,15 @@ import torch
 PRECISIONS = ("fp32", "bf16")
 
 
-def autocast(precision: str, device: torch.device | str) -> contextlib.AbstractContextManager:
-    """The context that runs the model's maths in `precision` on `device`."""
+def check_precision(precision: str) -> str:
+    """`precision`, refused with a clear error unless it is one of `PRECISIONS`."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision {precision!r} is unknown; expected one of {PRECISIONS}")
+    return precision
+
+
+def autocast(precision: str, device: torch.device | str) -> contextlib.AbstractContextManager:
+    """The context that runs the model's maths in `precision` on `device`."""
+    check_precision(precision)
     device_type = torch.device(device).type
     return torch.autocast(device_type, dtype=torch.bfloat16, enabled=precision == "bf16")

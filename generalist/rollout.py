@@ -35,7 +35,7 @@ from torch import Tensor
 
 from .checks import finite_rewards
 from .modeling_pdit import PDiTForMultiTask, action_bounds
-from .precision import PRECISIONS, autocast
+from .precision import autocast, check_precision
 from .tasks import get_task
 from .tokenization import trim_unused_words
 
@@ -99,8 +99,7 @@ def initial_state(model: PDiTForMultiTask, task: str, num_envs: int, target_retu
     """
     if use_cache and not model.supports_perception_cache:
         raise ValueError(f"variant {model.config.variant!r} cannot cache perception; use use_cache=False")
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision {precision!r} is unknown; expected one of {PRECISIONS}")
+    check_precision(precision)  # here, not at the first act()
     device, K = _device(model), model.config.context_length
     return RolloutState(
         perception=None,

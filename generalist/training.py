@@ -161,7 +161,7 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
         results = evaluate_for_card(accelerator, model, recipe)
     if accelerator.is_main_process:
         with explain_disk_full("the final model", final):
-            accelerator.unwrap_model(model).save_pretrained(final, evaluation_results=results)
+            unwrapped.save_pretrained(final, evaluation_results=results)
     write_rank_record(accelerator, model, out, first_digest)
     accelerator.end_training()
     return final

@@ -142,10 +142,14 @@ def ensure_data(tasks: tuple[str, ...]) -> dict[str, str]:
     return qualities
 
 
-def load_batches(tasks: tuple[str, ...], context: int, batch_size: int) -> tuple[UnifiedTokenizer, dict[str, dict]]:
+def load_tables(tasks: tuple[str, ...]) -> dict[str, Any]:
+    """One dataset per task (collected first when there is none)."""
+    return {t: load_episodes(t, q) for t, q in ensure_data(tasks).items()}
+
+
+def load_batches(tables: dict[str, Any], context: int, batch_size: int) -> tuple[UnifiedTokenizer, dict[str, dict]]:
     """The tokenizer (MuJoCo statistics fitted) and one collated single-task batch per task."""
-    tables = {t: load_episodes(t, q) for t, q in ensure_data(tasks).items()}
-    tokenizer = UnifiedTokenizer.from_spec(list(tasks))
+    tokenizer = UnifiedTokenizer.from_spec(list(tables))
     for task, table in tables.items():
         if task.startswith("mujoco/"):
             tokenizer.fit_normalization(task, table.steps("state").to_numpy())
@@ -179,11 +183,11 @@ def step_table(presets: list[str], tasks: tuple[str, ...], batch_size: int, step
                peaks: dict[str, float], show_profiles: bool = False) -> list[dict[str, Any]]:
     """The step table's rows: one per (preset, task batch, configuration), plus DT per preset.
     With `show_profiles`, each configuration's top ops are printed as they are measured."""
-    rows = []
+    rows, tables = [], load_tables(tasks)
     for preset in presets:
         sizes = PRESETS[preset]
         context = sizes["context_length"]
-        tokenizer, batches = load_batches(tasks, context, batch_size)
+        tokenizer, batches = load_batches(tables, context, batch_size)
         for task in tasks:
             batch = batches[task]
             steps_by_config, flops = {}, None
@@ -234,8 +238,8 @@ def format_step_table(rows: list[dict[str, Any]]) -> str:
 def variant_table(width: int, layers: int, heads: int, context: int, batch_size: int, steps: int) -> list[dict[str, Any]]:
     """Every variant and baseline on Hopper windows at one size (fp32), then one 3-task model on
     each task's single-task batches and on mixed batches."""
-    tokenizer, batches = load_batches(MIXED_TASKS, context, batch_size)
-    tables = {t: load_episodes(t, q) for t, q in ensure_data(MIXED_TASKS).items()}
+    tables = load_tables(MIXED_TASKS)
+    tokenizer, batches = load_batches(tables, context, batch_size)
     mixed = WindowCollator(tokenizer)(WindowSampler(tables, context, batch_size, mixed=True, seed=0).batch(0))
     single = batches[MUJOCO_TASK]
     n_state = single[MUJOCO_TASK]["observations"]["state_tokens"].shape[-2]

@@ -50,6 +50,7 @@ from generalist.data.schema import Episode, make_episode
 from generalist.data.storage import dataset_dir, policy_dir, save_episodes
 from generalist.envs import make_env, observation_space_for
 from generalist.errors import InvalidValueError
+from generalist.io import atomic_write_text
 from generalist.tasks import TaskSpec, get_task
 
 logger = logging.getLogger(__name__)
@@ -429,8 +430,8 @@ def ship_policy(task: str | TaskSpec, name: str, retrain_command: str) -> Path:
     target.mkdir(parents=True, exist_ok=True)
     card = {**_read_card(weights), "retrain_command": retrain_command}
     shutil.copyfile(weights, target / weights.name)
-    _write_atomically(target / meta.name, json.dumps(card, indent=2) + "\n")
-    _write_atomically(target / f"{name}.md", _policy_markdown(card))
+    atomic_write_text(target / meta.name, json.dumps(card, indent=2) + "\n")
+    atomic_write_text(target / f"{name}.md", _policy_markdown(card))
     return target
 
 
@@ -576,7 +577,7 @@ class _SACRun:
                  "wall_seconds": self.wall_seconds(), "numpy_rng": [int(position), int(has_gauss), float(gauss)]}
         (tmp / "state.json").write_text(json.dumps(state, indent=1) + "\n", encoding="utf-8")
         tmp.rename(final)
-        _write_atomically(self.directory / "LATEST", final.name)
+        atomic_write_text(self.directory / "LATEST", final.name)
         for old in self.directory.glob("step-*"):
             if old != final:
                 shutil.rmtree(old, ignore_errors=True)
@@ -644,12 +645,6 @@ def _sb3_version() -> str:
     import stable_baselines3
 
     return stable_baselines3.__version__
-
-
-def _write_atomically(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
 
 
 _BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
