@@ -50,4 +50,13 @@ runs:
   dt-pong: {overrides: ["mixture={atari/pong: 1.0}", training.steps=1000, model.variant=dt], seeds: [0]}
   dt-breakout: {overrides: ["mixture={atari/breakout: 1.0}", training.steps=1000, model.variant=dt], seeds: [0]}
   dt-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay, training.steps=1000, model.variant=dt], seeds: [0]}
+  # the single-task references of `generalist-entries17` on MuJoCo (the other domains' tokens do not change)
+  pdit-entries17-hopper: {overrides: ["mixture={mujoco/hopper: 1.0}", training.steps=1000, tokenizer.entries_per_patch=17], seeds: [0]}
+  pdit-entries17-halfcheetah: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", training.steps=1000, tokenizer.entries_per_patch=17], seeds: [0]}
+  pdit-entries17-walker2d: {overrides: ["mixture={mujoco/walker2d: 1.0}", training.steps=1000, tokenizer.entries_per_patch=17], seeds: [0]}
+  pdit-entries17-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay, training.steps=1000, tokenizer.entries_per_patch=17], seeds: [0]}
+  dt-entries17-hopper: {overrides: ["mixture={mujoco/hopper: 1.0}", training.steps=1000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0]}
+  dt-entries17-halfcheetah: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", training.steps=1000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0]}
+  dt-entries17-walker2d: {overrides: ["mixture={mujoco/walker2d: 1.0}", training.steps=1000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0]}
+  dt-entries17-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay, training.steps=1000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0]}
 table: {kind: scores, multi_task: generalist}
