@@ -12,8 +12,8 @@ rewrites the README's tables from those files, so every number there can be trac
 A table cell is the mean over seeds of the per-seed value with a 95% confidence interval: Student
 t over the seeds when there are two or more, Wilson over the episodes for a single seed (the
 harness's bootstrap for a normalised score). A study's `table` is `success` (BabyAI success
-rates per run, the default) or `scores` (normalised scores; with `multi_task: RUN`, that run
-against the single-task `pdit` and `dt` runs of the same network, per task and per domain).
+rates per run, the default) or `scores` (normalised scores; with `multi_task: RUN` or a list of
+runs, each against the single-task `pdit` and `dt` runs of its network, per task and per domain).
 """
 from __future__ import annotations
 
@@ -134,9 +134,9 @@ class Study:
     #: `success` (BabyAI success rates per run) or `scores` (normalised scores per task and
     #: domain, one multi-task run against the single-task runs, as issue 12's comparison)
     table: str = "success"
-    #: for a `scores` table: the run whose model covers every task (the others are its references);
-    #: without one, a `scores` table is one row of normalised scores per run
-    multi_task: str | None = None
+    #: for a `scores` table: the runs whose models cover every task, one set of tables each (the
+    #: single-task runs of its network are its references); without any, one row per run
+    multi_tasks: tuple[str, ...] = ()
 
     def run(self, name: str) -> RunSpec:
         for run in self.runs:
@@ -178,16 +178,18 @@ def load_study(name_or_path: str | Path) -> Study:
     kind = _require(table, "kind", str, f"{where} table")
     if kind not in ("success", "scores"):
         raise InvalidValueError(f"{where} table: 'kind' must be 'success' or 'scores', got {kind!r}")
-    multi_task = table.get("multi_task")
-    if multi_task is not None and (kind != "scores" or not isinstance(multi_task, str)):
-        raise InvalidValueError(f"{where} table: 'multi_task' is a run name, and only for a 'scores' table")
-    if multi_task is not None and multi_task not in {r.name for r in runs}:
-        raise InvalidValueError(f"{where} table: 'multi_task' names no run: {multi_task!r}")
+    multi_task = table.get("multi_task", [])
+    multi_tasks = [multi_task] if isinstance(multi_task, str) else multi_task
+    if multi_tasks and (kind != "scores" or not isinstance(multi_tasks, list)
+                        or not all(isinstance(m, str) for m in multi_tasks)):
+        raise InvalidValueError(f"{where} table: 'multi_task' is a run name or a list of them, and only for a 'scores' table")
+    if unknown_runs := [m for m in multi_tasks if m not in {r.name for r in runs}]:
+        raise InvalidValueError(f"{where} table: 'multi_task' names no run: {', '.join(map(repr, unknown_runs))}")
     return Study(name=_require(raw, "name", str, where), description=str(raw.get("description", "")).strip(),
                  recipe=_require(raw, "recipe", str, where), overrides=tuple(raw.get("overrides", [])),
                  data=data, eval_tasks=tuple(evaluation.get("tasks", [])),
                  eval_episodes=_require(evaluation, "episodes", int, f"{where} evaluation"), runs=runs,
-                 table=kind, multi_task=multi_task)
+                 table=kind, multi_tasks=tuple(multi_tasks))
 
 
 # --------------------------------------------------------------------------------------------
@@ -474,10 +476,16 @@ def _above_random(rows: Sequence[dict[str, Any]], task: str) -> bool:
     return mean_interval([c["normalized_score"] for c in cells])[1] > 0
 
 
-def _same_network(summary: dict[str, Any], recipe: dict[str, Any]) -> bool:
-    """Whether a run's model and tokenizer settings are `recipe`'s, the variant aside."""
+def _same_network(summary: dict[str, Any], recipe: dict[str, Any], task: str) -> bool:
+    """Whether a run's model settings are `recipe`'s, the variant aside, and so are its tokenizer
+    settings that shape `task`'s tokens (a MuJoCo setting does not change a BabyAI network)."""
+    from .tasks import get_task
+    from .tokenization import MODALITY_SETTINGS
+
+    shaping = MODALITY_SETTINGS[get_task(task).modality]
     def network(r: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
-        return {k: v for k, v in r["model"].items() if k != "variant"}, r["tokenizer"]
+        return ({k: v for k, v in r["model"].items() if k != "variant"},
+                {k: v for k, v in r["tokenizer"].items() if k in shaping})
     return network(summary["recipe"]) == network(recipe)
 
 
@@ -488,7 +496,7 @@ def single_task_runs(results: dict[str, list[dict[str, Any]]], task: str, varian
     for rows in results.values():
         first = rows[0]
         if (list(first["evaluation"]["tasks"]) == [task] and _variant(first) == variant
-                and _quality(first, task) == quality and _same_network(first, recipe)):
+                and _quality(first, task) == quality and _same_network(first, recipe, task)):
             return rows
     return []
 
@@ -559,7 +567,7 @@ def _mujoco_variants_table(results: dict[str, list[dict[str, Any]]], variants: S
     for rows in results.values():
         evaluated = list(rows[0]["evaluation"]["tasks"])
         if (len(evaluated) == 1 and evaluated[0].startswith("mujoco/") and _variant(rows[0]) in variants
-                and _same_network(rows[0], recipe)):
+                and _same_network(rows[0], recipe, evaluated[0])):
             rvs.setdefault((evaluated[0], _quality(rows[0], evaluated[0])), {})[_variant(rows[0])] = rows
     if not rvs:
         return []
@@ -583,26 +591,37 @@ def _run_scores_table(study: Study, results: dict[str, list[dict[str, Any]]]) ->
                       head, "|---|---|" + "---|" * (len(tasks) + 1), *rows])
 
 
-def render_scores_tables(study: Study, results: dict[str, list[dict[str, Any]]]) -> str:
-    """A multi-task run against the single-task `pdit` and `dt` runs of the same study: scores
-    per task, per-domain aggregates beside JAT's, and `pdit` against `dt` on each MuJoCo dataset."""
+def _multi_task_tables(study: Study, results: dict[str, list[dict[str, Any]]], name: str) -> list[str]:
+    """One multi-task run against the single-task `pdit` and `dt` runs of its network: scores per
+    task, per-domain aggregates beside JAT's, and `pdit` against `dt` on each MuJoCo dataset."""
     from .recipes import dataset_quality, load_recipe
 
-    if study.multi_task is None:
-        return _run_scores_table(study, results)
     variants = ("pdit", "dt")
     tasks = list(study.eval_tasks)
-    multi = results.get(study.multi_task, [])
-    recipe = multi[0]["recipe"] if multi else load_recipe(study.recipe, list(study.overrides))
+    multi = results.get(name, [])
+    recipe = multi[0]["recipe"] if multi else load_recipe(study.recipe, [*study.overrides, *study.run(name).overrides])
     qualities = {t: dataset_quality(recipe, t) for t in tasks}
-    groups: Groups = {f"`{study.multi_task}`": {t: multi for t in tasks} if multi else {}}
+    groups: Groups = {f"`{name}`": {t: multi for t in tasks} if multi else {}}
     for variant in variants:
         groups[f"single-task `{variant}`"] = {t: rows for t in tasks
                                               if (rows := single_task_runs(results, t, variant, qualities[t], recipe))}
     lines = [*_task_table(tasks, groups, qualities, study.eval_episodes), "", *_domain_table(tasks, groups)]
     if variant_rows := _mujoco_variants_table(results, variants, recipe):
         lines += ["", *variant_rows]
-    lines += ["", "Training wall time per run: " + ", ".join(f"`{name}` {_minutes(rows)}" for name, rows in results.items()) + "."]
+    return lines
+
+
+def render_scores_tables(study: Study, results: dict[str, list[dict[str, Any]]]) -> str:
+    """Each multi-task run's tables (a heading per run when there are several), then every run's
+    training wall time; without a multi-task run, one row of scores per run."""
+    if not study.multi_tasks:
+        return _run_scores_table(study, results)
+    lines: list[str] = []
+    for name in study.multi_tasks:
+        if len(study.multi_tasks) > 1:
+            lines += [f"**`{name}`** against the single-task runs of its network:", ""]
+        lines += [*_multi_task_tables(study, results, name), ""]
+    lines.append("Training wall time per run: " + ", ".join(f"`{name}` {_minutes(rows)}" for name, rows in results.items()) + ".")
     return "\n".join(lines)
 
 

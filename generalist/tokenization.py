@@ -58,6 +58,9 @@ VIEW_SIZE = 7
 #: Number of ids per BabyAI image channel (object, colour, state), from minigrid's tables.
 GRID_CHANNEL_SIZES = (len(OBJECT_TO_IDX), len(COLOR_TO_IDX), len(STATE_TO_IDX))
 GRID_CHANNEL_NAMES = ("object", "colour", "state")
+#: The tokenizer settings that shape each modality's tokens (the others leave them unchanged):
+#: two tokenizers differing only outside a task's entry tokenize that task identically.
+MODALITY_SETTINGS = {"image": ("patch_size",), "state": ("entries_per_patch",), "grid": ("grid_mode", "max_mission_words")}
 _WORD = re.compile(r"[^\W_]+")  # punctuation and whitespace separate words and are dropped
 _MISSION_CACHE_SIZE = 65536  # distinct missions kept; the cache is emptied when full
 _CONFIG_KEYS = ("patch_size", "entries_per_patch", "grid_mode", "max_mission_words", "tasks", "vocabulary", "normalization")

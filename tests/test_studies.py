@@ -171,3 +171,39 @@ def test_a_scores_table_sets_the_multi_task_run_against_its_single_task_referenc
     assert f"| `st-pdit-hopper` | 1 |  | {single:.1f} [" in table and "| `pdit` | 1 | " in table
     with pytest.raises(InvalidValueError, match="'multi_task' names no run"):
         studies.load_study(_write_study(tmp_path, table={"kind": "scores", "multi_task": "nope"}))
+
+
+def test_each_multi_task_run_is_set_against_the_single_task_runs_of_its_own_network(tmp_path) -> None:
+    """Two multi-task runs differing in the MuJoCo tokenization: each takes the Hopper reference
+    tokenized as it is, and both share the BabyAI reference, whose tokens that setting leaves alone."""
+    tasks = ["babyai/goto-redball", "mujoco/hopper"]
+    study = studies.load_study(_write_study(tmp_path, table={"kind": "scores", "multi_task": ["pdit", "dt"]},
+                                            evaluation={"tasks": tasks, "episodes": 2}))
+    assert study.multi_tasks == ("pdit", "dt")
+
+    def entries(summary: dict, e: int) -> dict:
+        summary["recipe"]["tokenizer"]["entries_per_patch"] = e
+        return summary
+
+    both = {"babyai/goto-redball": [0.9, 0.0], "mujoco/hopper": [1000.0, 1200.0]}
+    results = {
+        "pdit": [_summary("pdit", both)],
+        "dt": [entries(_summary("dt", both), 17)],  # the second multi-task run ("dt" is only its name here)
+        "st-babyai": [entries(_summary("st-babyai", {"babyai/goto-redball": [0.6, 0.6]}), 17)],
+        "st-hopper": [_summary("st-hopper", {"mujoco/hopper": [1600.0, 1600.0]})],
+        "st-hopper-e17": [entries(_summary("st-hopper-e17", {"mujoco/hopper": [2000.0, 2000.0]}), 17)],
+    }
+    table = studies.render_table(study, results)
+    first, second = table.split("**`dt`** against")
+    assert first.startswith("**`pdit`** against the single-task runs of its network:")
+    hopper, babyai = get_task("mujoco/hopper"), get_task("babyai/goto-redball")
+    for part, reference in ((first, 1600.0), (second, 2000.0)):
+        row = next(line for line in part.splitlines() if line.startswith("| hopper | medium |"))
+        assert f"| {hopper.normalized_score(reference):.1f} [" in row
+        other = 3600.0 - reference
+        assert f"| {hopper.normalized_score(other):.1f} [" not in row
+        row = next(line for line in part.splitlines() if line.startswith("| goto-redball |"))
+        assert f"| {babyai.normalized_score(0.6):.1f} [" in row
+    assert table.count("Training wall time per run:") == 1
+    with pytest.raises(InvalidValueError, match="'multi_task' names no run: 'nope'"):
+        studies.load_study(_write_study(tmp_path, table={"kind": "scores", "multi_task": ["pdit", "nope"]}))
