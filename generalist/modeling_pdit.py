@@ -159,6 +159,18 @@ def _position_key(index: int, token_spec: Mapping[str, Any]) -> str:
     return f"state_task{index}"
 
 
+def _value_key(index: int, token_spec: Mapping[str, Any]) -> str:
+    """Real-valued tokens share a linear map where their entries mean the same thing in every task
+    that has them: the pixels of every Atari game, BabyAI's planes, and one-entry MuJoCo tokens (a
+    scalar, whose meaning is its per-task position's). A MuJoCo token of several entries mixes
+    entries whose meaning is its body's, so its map is that task's own."""
+    if token_spec["modality"] == "grid":
+        return f"plane{token_spec['plane_dim']}"
+    if token_spec["modality"] == "state" and token_spec["token_dim"] > 1:
+        return f"state_task{index}"
+    return f"{token_spec['modality']}{token_spec['token_dim']}"
+
+
 class ObservationEmbedding(nn.Module):
     """Maps one task's tokenizer output to `[e_int ; E(o)] + E_pos`, shape [..., 1+N, Dp]."""
 
@@ -181,7 +193,7 @@ class ObservationEmbedding(nn.Module):
             if key not in self.positions:
                 self.positions[key] = nn.Parameter(torch.zeros(int(integration) + n_observation_tokens(token_spec), width))
             if token_spec["modality"] in ("image", "state"):
-                self._add_value_map(f"{token_spec['modality']}{token_spec['token_dim']}", token_spec["token_dim"], width)
+                self._add_value_map(_value_key(task.index, token_spec), token_spec["token_dim"], width)
             elif token_spec["modality"] == "grid":
                 grid = token_spec
         if grid is not None:
@@ -190,7 +202,7 @@ class ObservationEmbedding(nn.Module):
                 self.cell_color = nn.Embedding(grid["n_color"], width)
                 self.cell_state = nn.Embedding(grid["n_state"], width)
             else:
-                self._add_value_map(f"plane{grid['plane_dim']}", grid["plane_dim"], width)
+                self._add_value_map(_value_key(-1, grid), grid["plane_dim"], width)
             self.direction = nn.Embedding(grid["n_directions"], width)
             self.words = nn.Embedding(grid["vocab_size"], width, padding_idx=0)
 
@@ -198,25 +210,26 @@ class ObservationEmbedding(nn.Module):
         if key not in self.value:
             self.value[key] = nn.Linear(n_in, width)
 
-    def observation_tokens(self, token_spec: Mapping[str, Any], obs: Mapping[str, Tensor]) -> tuple[list[Tensor], Tensor | None]:
+    def observation_tokens(self, task: TaskEntry, obs: Mapping[str, Tensor]) -> tuple[list[Tensor], Tensor | None]:
         """E(o) in parts to be concatenated once: [..., n_i, Dp] each (no positions), and the
         validity of the trailing mission words [..., M] (None: no token can be padded)."""
+        token_spec = task.token_spec
         modality = token_spec["modality"]
         if modality in ("image", "state"):
             values = obs["patches"] if modality == "image" else obs["state_tokens"]
-            return [self.value[f"{modality}{token_spec['token_dim']}"](values)], None
+            return [self.value[_value_key(task.index, token_spec)](values)], None
         if token_spec["grid_mode"] == "cell":
             cells = obs["cells"]
             grid = self.cell_object(cells[..., 0]) + self.cell_color(cells[..., 1]) + self.cell_state(cells[..., 2])
         else:
-            grid = self.value[f"plane{token_spec['plane_dim']}"](obs["planes"])
+            grid = self.value[_value_key(task.index, token_spec)](obs["planes"])
         # Mission slots may come trimmed to the batch's longest mission
         # (tokenization.trim_unused_words): the token count follows the input.
         return [grid, self.direction(obs["direction"]).unsqueeze(-2), self.words(obs["mission"])], obs["mission_mask"].bool()
 
     def forward(self, task: TaskEntry, obs: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
         """`[e_int ; E(o)] + E_pos` [..., 1+N, Dp] (without e_int when it has none) and validity."""
-        parts, word_valid = self.observation_tokens(task.token_spec, obs)
+        parts, word_valid = self.observation_tokens(task, obs)
         lead, width = parts[0].shape[:-2], parts[0].shape[-1]
         if self.integration is not None:
             integration = self.integration

@@ -43,9 +43,9 @@ def real_trajectory(task_name: str, steps: int, seed: int = 0) -> dict[str, np.n
     return {"observations": stacked, "actions": np.asarray(actions), "rewards": np.asarray(rewards, dtype=np.float32)}
 
 
-def make_tokenizer(tasks=DOMAIN_TASKS) -> UnifiedTokenizer:
-    """A tokenizer for `tasks` with MuJoCo statistics fitted on real states."""
-    tokenizer = UnifiedTokenizer.from_spec(list(tasks))
+def make_tokenizer(tasks=DOMAIN_TASKS, **settings) -> UnifiedTokenizer:
+    """A tokenizer for `tasks` (with `settings` over the spec's) with MuJoCo statistics fitted on real states."""
+    tokenizer = UnifiedTokenizer.from_spec(list(tasks), **settings)
     for name in tasks:
         if get_task(name).modality == "state":
             tokenizer.fit_normalization(name, real_trajectory(name, 64)["observations"]["state"])

@@ -13,7 +13,7 @@ from generalist.configuration_pdit import LAYOUTS, VARIANT_RECORDS, VARIANTS
 from generalist.factory import build_model
 from generalist.tokenization import UnifiedTokenizer
 
-from conftest import DOMAIN_TASKS, mixed_batch, task_batch
+from conftest import DOMAIN_TASKS, make_tokenizer, mixed_batch, task_batch
 
 K = 4
 CACHEABLE_VARIANTS = [name for name, record in VARIANT_RECORDS.items() if record.cacheable]
@@ -134,6 +134,21 @@ def test_perceiver_is_shared_across_timesteps(tokenizer):
     n_perceiver = sum(p.numel() for p in model.perceiver.parameters())
     longer = tiny(tokenizer, "pdit", context_length=2 * K)
     assert sum(p.numel() for p in longer.perceiver.parameters()) == n_perceiver  # no per-timestep weights
+
+
+def test_a_state_token_of_several_entries_is_embedded_by_its_own_bodys_map():
+    """One-entry MuJoCo tokens share a scalar map (their meaning is their per-task position's);
+    a token of several entries mixes entries that mean different things per body, so each body
+    has its own map: Walker2d's state changes nothing about HalfCheetah's tokens."""
+    bodies = ("mujoco/halfcheetah", "mujoco/walker2d")
+    for entries, keys in ((1, {"state1"}), (17, {"state_task0", "state_task1"})):
+        tokenizer = make_tokenizer(bodies, entries_per_patch=entries)
+        model = build_model(list(bodies), preset="tiny", tokenizer=tokenizer, variant="pdit", context_length=K)
+        assert set(model.observation_embedding.value) == keys
+    halfcheetah = task_batch(tokenizer, "mujoco/halfcheetah", b=1, K=K)["observations"]
+    before = model.perceive("mujoco/halfcheetah", halfcheetah)
+    torch.nn.init.normal_(model.observation_embedding.value["state_task1"].weight)
+    torch.testing.assert_close(model.perceive("mujoco/halfcheetah", halfcheetah), before)
 
 
 @pytest.mark.parametrize("variant", CACHEABLE_VARIANTS)
