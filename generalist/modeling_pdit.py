@@ -44,6 +44,7 @@ from transformers import AutoConfig, AutoModel, PreTrainedModel
 from transformers.utils import ModelOutput
 
 from .configuration_pdit import PDiTConfig, TaskEntry
+from .dropout import Dropout
 from .io import atomic_directory, atomic_write_text
 from .model_card import render_model_card
 from .model_inputs import TaskRows, action_bounds, check_observations, check_sub_batch
@@ -125,8 +126,8 @@ class Block(nn.Module):
         self.attn = SelfAttention(width, heads, attention_dropout)
         self.ln_mlp = nn.LayerNorm(width)
         self.mlp = nn.Sequential(nn.Linear(width, mlp_ratio * width), nn.GELU(),
-                                 nn.Linear(mlp_ratio * width, width), nn.Dropout(dropout))
-        self.drop = nn.Dropout(dropout)
+                                 nn.Linear(mlp_ratio * width, width), Dropout(dropout))
+        self.drop = Dropout(dropout)
 
     def forward(self, x: Tensor, mask: Tensor | None, need_weights: bool = False) -> tuple[Tensor, Tensor | None]:
         attended, weights = self.attn(self.ln_attn(x), mask, need_weights)

@@ -8,9 +8,12 @@ The step table: for each preset and each task's batches (BabyAI bot windows, Pon
 through the real sampler and collator), seconds per optimiser step (forward, backward, AdamW) of
 
 - `fp32 + attention dropout`: the former default (attention-weight dropout at the model's dropout
-  forces SDPA onto its unfused maths, as every step did before docs/performance.md's changes);
-- `fp32`: the same step with attention-weight dropout off (`attention_dropout: 0`, the default);
-- `bf16`: bf16 autocast (the training default, `training.mixed_precision: bf16`),
+  forces SDPA onto its unfused maths, and torch's `nn.Dropout` on the residual branches, as every
+  step did before docs/performance.md's changes);
+- `fp32`: attention-weight dropout off (`attention_dropout: 0`, the default), the project's
+  residual dropout (`generalist.dropout`, a cheaper mask);
+- `bf16, torch dropout`: bf16 autocast with torch's `nn.Dropout` back on the residual branches;
+- `bf16`: bf16 autocast and the project's dropout (the training default),
 
 then the speed-up over the former default, achieved FLOP/s against the matmul peak *of the
 precision used* (both peaks measured in this run), and the share of the step's CPU time spent in
@@ -39,6 +42,7 @@ from transformers import DecisionTransformerConfig, DecisionTransformerModel
 
 from ..configuration_pdit import PRESETS, VARIANT_RECORDS, VARIANTS
 from ..data import WindowCollator, WindowSampler, load_episodes
+from ..dropout import Dropout
 from ..factory import build_model
 from ..precision import autocast
 from ..tokenization import UnifiedTokenizer
@@ -50,8 +54,20 @@ MATMUL_OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm",
               "aten::_scaled_dot_product_flash_attention_for_cpu",
               "aten::_scaled_dot_product_flash_attention_for_cpu_backward", "aten::mkldnn_convolution",
               "aten::convolution_backward")
-#: Step configurations of the step table: (name, precision, attention-weight dropout as the model's dropout).
-STEP_CONFIGS = (("fp32 + attention dropout", "fp32", True), ("fp32", "fp32", False), ("bf16", "bf16", False))
+#: Step configurations of the step table: (name, precision, attention-weight dropout as the
+#: model's dropout, torch's nn.Dropout on the residual branches instead of generalist.dropout).
+STEP_CONFIGS = (("fp32 + attention dropout", "fp32", True, True), ("fp32", "fp32", False, False),
+                ("bf16, torch dropout", "bf16", False, True), ("bf16", "bf16", False, False))
+
+
+def with_torch_dropout(model: torch.nn.Module) -> torch.nn.Module:
+    """`model` with torch's nn.Dropout (same p) in place of every generalist.dropout.Dropout: the
+    residual dropout as it ran before."""
+    for module in list(model.modules()):
+        for name, child in module.named_children():
+            if isinstance(child, Dropout):
+                setattr(module, name, torch.nn.Dropout(child.p))
+    return model
 
 
 def matmul_peak(dtype: torch.dtype = torch.float32, size: int = 2048, repeats: int = 10) -> float:
@@ -191,16 +207,17 @@ def step_table(presets: list[str], tasks: tuple[str, ...], batch_size: int, step
         for task in tasks:
             batch = batches[task]
             steps_by_config, flops = {}, None
-            for name, precision, attention_dropout in STEP_CONFIGS:
+            for name, precision, attention_dropout, torch_dropout in STEP_CONFIGS:
                 torch.manual_seed(0)
                 model = build_model([task], preset=preset, tokenizer=tokenizer,
                                     attention_dropout=sizes["dropout"] if attention_dropout else 0.0)
+                model = with_torch_dropout(model) if torch_dropout else model
                 loss = lambda m=model, b=batch: m(b).loss  # noqa: E731
                 flops = flops or step_flops(loss)
                 steps_by_config[name] = optimiser_step(model, loss, precision)
             seconds = time_interleaved(steps_by_config, steps)
             reference = seconds[STEP_CONFIGS[0][0]]
-            for name, precision, _ in STEP_CONFIGS:
+            for name, precision, *_ in STEP_CONFIGS:
                 events = profile_step(steps_by_config[name])
                 if show_profiles:
                     print(f"\n{preset}, {task}, {name}: top ops of one step\n{top_ops(events)}", flush=True)
