@@ -31,3 +31,7 @@ runs:
   pdit-entries17-halfcheetah: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", tokenizer.entries_per_patch=17], seeds: [0]}
   pdit-entries17-walker2d: {overrides: ["mixture={mujoco/walker2d: 1.0}", tokenizer.entries_per_patch=17], seeds: [0]}
   pdit-entries17-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay, tokenizer.entries_per_patch=17], seeds: [0]}
+  # why HalfCheetah fails in the generalist: two bodies in one network, 1,000 steps each (per-entry
+  # tokens, as the generalist), with the body of the same token layout (Walker2d) or another (Hopper)
+  pdit-halfcheetah-walker2d: {overrides: ["mixture={mujoco/halfcheetah: 1.0, mujoco/walker2d: 1.0}", training.steps=2000], seeds: [0]}
+  pdit-halfcheetah-hopper: {overrides: ["mixture={mujoco/halfcheetah: 1.0, mujoco/hopper: 1.0}", training.steps=2000], seeds: [0]}
