@@ -59,4 +59,4 @@ runs:
   dt-entries17-halfcheetah: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", training.steps=1000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0]}
   dt-entries17-walker2d: {overrides: ["mixture={mujoco/walker2d: 1.0}", training.steps=1000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0]}
   dt-entries17-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay, training.steps=1000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0]}
-table: {kind: scores, multi_task: generalist}
+table: {kind: scores, multi_task: [generalist, generalist-entries17]}
