@@ -6,6 +6,9 @@
 # trained 1,000 steps is its reference (tasks/studies/generalist.yaml). Measured step cost here
 # (one thread, batch 64, bf16): about 0.25 s on BabyAI, 0.2 s on MuJoCo, 0.85 s on Atari batches.
 # `generalist-paper` holds the GPU size.
+# The released pretrained/generalist-small is this recipe with `--set tokenizer.entries_per_patch=17`
+# (each MuJoCo state one perceiving token; docs/generalist.md), kept an override so the study's
+# per-entry runs stay what they were.
 mixture: generalist
 datasets:
   default: expert
