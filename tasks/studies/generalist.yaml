@@ -26,6 +26,8 @@ runs:
   generalist: {overrides: [], seeds: [0]}
   # the MuJoCo probe's lever (docs/generalist.md): the whole state as one perceiving token
   generalist-entries17: {overrides: [tokenizer.entries_per_patch=17], seeds: [0]}
+  # the steps lever: three times as long (about 3,000 steps per task; 2.5 hours here, resumable)
+  generalist-entries17-33000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=33000], seeds: [0]}
   pdit-goto-redball: {overrides: ["mixture={babyai/goto-redball: 1.0}", training.steps=1000], seeds: [0]}
   pdit-goto-local: {overrides: ["mixture={babyai/goto-local: 1.0}", training.steps=1000], seeds: [0]}
   pdit-pickup-loc: {overrides: ["mixture={babyai/pickup-loc: 1.0}", training.steps=1000], seeds: [0]}
