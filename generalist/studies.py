@@ -13,7 +13,8 @@ A table cell is the mean over seeds of the per-seed value with a 95% confidence 
 t over the seeds when there are two or more, Wilson over the episodes for a single seed (the
 harness's bootstrap for a normalised score). A study's `table` is `success` (BabyAI success
 rates per run, the default) or `scores` (normalised scores; with `multi_task: RUN` or a list of
-runs, each against the single-task `pdit` and `dt` runs of its network, per task and per domain).
+runs, each against the single-task `pdit` and `dt` runs of its network that trained as many steps
+as it gives their task, per task and per domain).
 """
 from __future__ import annotations
 
@@ -489,14 +490,31 @@ def _same_network(summary: dict[str, Any], recipe: dict[str, Any], task: str) ->
     return network(summary["recipe"]) == network(recipe)
 
 
+def steps_per_task(recipe: dict[str, Any], task: str) -> int:
+    """The gradient steps `task` gets, in expectation, in `recipe`'s run: one task per optimiser
+    step, drawn with the mixture's probabilities."""
+    from .data.sampler import mixture_probabilities
+    from .recipes import mixture_weights
+
+    probabilities = mixture_probabilities(mixture_weights(recipe), recipe.get("temperature", 1.0))
+    return round(recipe["training"]["steps"] * probabilities[task])
+
+
+def _same_budget(summary: dict[str, Any], recipe: dict[str, Any], task: str) -> bool:
+    """Whether a single-task run on `task` trained as many steps as `recipe`'s run gives it."""
+    return summary["recipe"]["training"]["steps"] == steps_per_task(recipe, task)
+
+
 def single_task_runs(results: dict[str, list[dict[str, Any]]], task: str, variant: str, quality: str,
                      recipe: dict[str, Any]) -> list[dict[str, Any]]:
     """The seeds of the run that trained `variant` on `task` alone, on the `quality` data, with the
-    model and tokenizer settings of `recipe` (the multi-task run's): its single-task reference."""
+    model and tokenizer settings of `recipe` (the multi-task run's) and the steps that run gives
+    `task`: its single-task reference."""
     for rows in results.values():
         first = rows[0]
         if (list(first["evaluation"]["tasks"]) == [task] and _variant(first) == variant
-                and _quality(first, task) == quality and _same_network(first, recipe, task)):
+                and _quality(first, task) == quality and _same_network(first, recipe, task)
+                and _same_budget(first, recipe, task)):
             return rows
     return []
 
@@ -561,13 +579,13 @@ def _domain_table(tasks: Sequence[str], groups: Groups) -> list[str]:
 
 def _mujoco_variants_table(results: dict[str, list[dict[str, Any]]], variants: Sequence[str],
                            recipe: dict[str, Any]) -> list[str]:
-    """The paper's RvS comparison: single-task runs with `recipe`'s network per MuJoCo task and
-    dataset, one column per variant."""
+    """The paper's RvS comparison: single-task runs with `recipe`'s network and steps per task, per
+    MuJoCo task and dataset, one column per variant."""
     rvs: dict[tuple[str, str], dict[str, list[dict[str, Any]]]] = {}
     for rows in results.values():
         evaluated = list(rows[0]["evaluation"]["tasks"])
         if (len(evaluated) == 1 and evaluated[0].startswith("mujoco/") and _variant(rows[0]) in variants
-                and _same_network(rows[0], recipe, evaluated[0])):
+                and _same_network(rows[0], recipe, evaluated[0]) and _same_budget(rows[0], recipe, evaluated[0])):
             rvs.setdefault((evaluated[0], _quality(rows[0], evaluated[0])), {})[_variant(rows[0])] = rows
     if not rvs:
         return []

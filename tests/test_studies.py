@@ -116,14 +116,17 @@ def test_the_documents_tables_are_what_the_committed_results_render(document) ->
     assert studies.render_document(text, ROOT / "results") == text, f"run `generalist study render {document}`"
 
 
-def _summary(run: str, tasks: dict[str, list[float]], variant: str = "pdit", qualities: dict | None = None) -> dict:
-    """A study summary as run_one writes it, with the given episode returns per task."""
+def _summary(run: str, tasks: dict[str, list[float]], variant: str = "pdit", qualities: dict | None = None,
+             steps_per_task: int = 1000) -> dict:
+    """A study summary as run_one writes it, with the given episode returns per task (equal
+    weights, `steps_per_task` steps per task)."""
     import numpy as np
 
     from generalist.tasks import get_task
 
     recipe = {"model": {"preset": "small", "variant": variant}, "datasets": {"default": "expert", "mujoco": "medium"},
-              "mixture": {t: 1.0 for t in tasks}, "tokenizer": {"grid_mode": "plane"}}
+              "mixture": {t: 1.0 for t in tasks}, "tokenizer": {"grid_mode": "plane"},
+              "training": {"steps": steps_per_task * len(tasks)}}
     if qualities:
         recipe["datasets"].update(qualities)
     evaluation = {}
@@ -150,7 +153,8 @@ def test_a_scores_table_sets_the_multi_task_run_against_its_single_task_referenc
     }
     other_tokens = _summary("st-pdit-hopper-e4", {"mujoco/hopper": [3000.0, 3000.0]})
     other_tokens["recipe"]["tokenizer"]["entries_per_patch"] = 4  # another network: not the reference
-    results = {"st-pdit-hopper-e4": [other_tokens], **results}
+    longer = _summary("st-pdit-hopper-3x", {"mujoco/hopper": [3100.0, 3100.0]}, steps_per_task=3000)  # other steps: neither
+    results = {"st-pdit-hopper-e4": [other_tokens], "st-pdit-hopper-3x": [longer], **results}
     table = studies.render_table(study, results)
     hopper = get_task("mujoco/hopper")
     multi, single = hopper.normalized_score(1100.0), hopper.normalized_score(1600.0)
@@ -165,6 +169,8 @@ def test_a_scores_table_sets_the_multi_task_run_against_its_single_task_referenc
     assert "| JAT (published) |  |  | 99 |  |  | 85 |" in table
     # the paper's comparison: one row per MuJoCo dataset, the medium-replay run on its own row
     assert "| hopper | medium-replay | " + f"{hopper.normalized_score(600.0):.1f} [" in table
+    for other in (3000.0, 3100.0):  # neither another network's nor another budget's run is a reference
+        assert f"| {hopper.normalized_score(other):.1f} [" not in table
     # without a multi-task run: one row of normalised scores per run
     per_run = studies.load_study(_write_study(tmp_path, table={"kind": "scores"}, evaluation={"tasks": tasks, "episodes": 2}))
     table = studies.render_table(per_run, results)
