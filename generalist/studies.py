@@ -490,31 +490,41 @@ def _same_network(summary: dict[str, Any], recipe: dict[str, Any], task: str) ->
     return network(summary["recipe"]) == network(recipe)
 
 
-def steps_per_task(recipe: dict[str, Any], task: str) -> int:
-    """The gradient steps `task` gets, in expectation, in `recipe`'s run: one task per optimiser
-    step, drawn with the mixture's probabilities."""
+def steps_per_task(recipe: dict[str, Any]) -> dict[str, int]:
+    """The gradient steps each task gets, in expectation, in `recipe`'s run: one task per
+    optimiser step, drawn with the mixture's probabilities."""
     from .data.sampler import mixture_probabilities
     from .recipes import mixture_weights
 
     probabilities = mixture_probabilities(mixture_weights(recipe), recipe.get("temperature", 1.0))
-    return round(recipe["training"]["steps"] * probabilities[task])
+    return {task: round(recipe["training"]["steps"] * p) for task, p in probabilities.items()}
 
 
-def _same_budget(summary: dict[str, Any], recipe: dict[str, Any], task: str) -> bool:
-    """Whether a single-task run on `task` trained as many steps as `recipe`'s run gives it."""
-    return summary["recipe"]["training"]["steps"] == steps_per_task(recipe, task)
+@dataclass(frozen=True)
+class MultiTaskRun:
+    """What a multi-task run's single-task reference must share with it: the network (its
+    recipe's model and tokenizer settings) and the steps per task."""
+    recipe: dict[str, Any]
+    steps: dict[str, int]
+
+    def comparable(self, summary: dict[str, Any]) -> str | None:
+        """The task a single-task run trained alone, if it has this run's network and trained the
+        steps this run gives that task; None otherwise."""
+        evaluated = list(summary["evaluation"]["tasks"])
+        if len(evaluated) != 1:
+            return None
+        task = evaluated[0]
+        same = _same_network(summary, self.recipe, task) and summary["recipe"]["training"]["steps"] == self.steps.get(task)
+        return task if same else None
 
 
 def single_task_runs(results: dict[str, list[dict[str, Any]]], task: str, variant: str, quality: str,
-                     recipe: dict[str, Any]) -> list[dict[str, Any]]:
-    """The seeds of the run that trained `variant` on `task` alone, on the `quality` data, with the
-    model and tokenizer settings of `recipe` (the multi-task run's) and the steps that run gives
-    `task`: its single-task reference."""
+                     multi: MultiTaskRun) -> list[dict[str, Any]]:
+    """The seeds of the run that trained `variant` on `task` alone, on the `quality` data, with
+    `multi`'s network and the steps it gives `task`: its single-task reference."""
     for rows in results.values():
         first = rows[0]
-        if (list(first["evaluation"]["tasks"]) == [task] and _variant(first) == variant
-                and _quality(first, task) == quality and _same_network(first, recipe, task)
-                and _same_budget(first, recipe, task)):
+        if multi.comparable(first) == task and _variant(first) == variant and _quality(first, task) == quality:
             return rows
     return []
 
@@ -578,15 +588,14 @@ def _domain_table(tasks: Sequence[str], groups: Groups) -> list[str]:
 
 
 def _mujoco_variants_table(results: dict[str, list[dict[str, Any]]], variants: Sequence[str],
-                           recipe: dict[str, Any]) -> list[str]:
-    """The paper's RvS comparison: single-task runs with `recipe`'s network and steps per task, per
+                           multi: MultiTaskRun) -> list[str]:
+    """The paper's RvS comparison: single-task runs with `multi`'s network and steps per task, per
     MuJoCo task and dataset, one column per variant."""
     rvs: dict[tuple[str, str], dict[str, list[dict[str, Any]]]] = {}
     for rows in results.values():
-        evaluated = list(rows[0]["evaluation"]["tasks"])
-        if (len(evaluated) == 1 and evaluated[0].startswith("mujoco/") and _variant(rows[0]) in variants
-                and _same_network(rows[0], recipe, evaluated[0]) and _same_budget(rows[0], recipe, evaluated[0])):
-            rvs.setdefault((evaluated[0], _quality(rows[0], evaluated[0])), {})[_variant(rows[0])] = rows
+        task = multi.comparable(rows[0])
+        if task is not None and task.startswith("mujoco/") and _variant(rows[0]) in variants:
+            rvs.setdefault((task, _quality(rows[0], task)), {})[_variant(rows[0])] = rows
     if not rvs:
         return []
     lines = ["Single-task models on each MuJoCo dataset (D4RL-normalised, as the paper's table):", "",
@@ -619,12 +628,13 @@ def _multi_task_tables(study: Study, results: dict[str, list[dict[str, Any]]], n
     multi = results.get(name, [])
     recipe = multi[0]["recipe"] if multi else load_recipe(study.recipe, [*study.overrides, *study.run(name).overrides])
     qualities = {t: dataset_quality(recipe, t) for t in tasks}
+    against = MultiTaskRun(recipe, steps_per_task(recipe))
     groups: Groups = {f"`{name}`": {t: multi for t in tasks} if multi else {}}
     for variant in variants:
         groups[f"single-task `{variant}`"] = {t: rows for t in tasks
-                                              if (rows := single_task_runs(results, t, variant, qualities[t], recipe))}
+                                              if (rows := single_task_runs(results, t, variant, qualities[t], against))}
     lines = [*_task_table(tasks, groups, qualities, study.eval_episodes), "", *_domain_table(tasks, groups)]
-    if variant_rows := _mujoco_variants_table(results, variants, recipe):
+    if variant_rows := _mujoco_variants_table(results, variants, against):
         lines += ["", *variant_rows]
     return lines
 
