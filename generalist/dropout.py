@@ -41,12 +41,16 @@ def keep_mask(shape: torch.Size, p: float, device: torch.device) -> tuple[Tensor
     return uniforms >= dropped - _LEVELS // 2, _LEVELS / (_LEVELS - dropped)
 
 
-def dropout(x: Tensor, p: float, training: bool = True) -> Tensor:
-    """Inverted dropout of `x` (the identity when not training or p == 0)."""
-    if not training or p == 0.0:
-        return x
+def _check_probability(p: float) -> None:
     if not 0.0 <= p < 1.0:
         raise ValueError(f"dropout probability must be in [0, 1), got {p}")
+
+
+def dropout(x: Tensor, p: float, training: bool = True) -> Tensor:
+    """Inverted dropout of `x` (the identity when not training or p == 0)."""
+    _check_probability(p)
+    if not training or p == 0.0:
+        return x
     keep, scale = keep_mask(x.shape, p, x.device)
     return _MaskedScale.apply(x, keep, scale)
 
@@ -56,8 +60,7 @@ class Dropout(nn.Module):
 
     def __init__(self, p: float = 0.5) -> None:
         super().__init__()
-        if not 0.0 <= p < 1.0:
-            raise ValueError(f"dropout probability must be in [0, 1), got {p}")
+        _check_probability(p)
         self.p = p
 
     def forward(self, x: Tensor) -> Tensor:

@@ -181,10 +181,10 @@ class ObservationEmbedding(nn.Module):
         width = config.perceiver_width
         self.integration = nn.Parameter(torch.zeros(width)) if integration else None
         self.task = nn.Embedding(len(config.tasks), width) if config.task_embedding and integration else None
-        self.value = nn.ModuleDict()  # linear maps of real-valued tokens, shared by token width
+        self.value = nn.ModuleDict()  # linear maps of real-valued tokens, shared as _value_key says
         self.positions = nn.ParameterDict()
         self.position_keys = []
-        grid = None
+        grid_task = None
         for task in config.task_table():
             token_spec = task.token_spec
             key = _position_key(task.index, token_spec)
@@ -196,14 +196,15 @@ class ObservationEmbedding(nn.Module):
             if token_spec["modality"] in ("image", "state"):
                 self._add_value_map(_value_key(task.index, token_spec), token_spec["token_dim"], width)
             elif token_spec["modality"] == "grid":
-                grid = token_spec
-        if grid is not None:
+                grid_task = task
+        if grid_task is not None:
+            grid = grid_task.token_spec
             if grid["grid_mode"] == "cell":
                 self.cell_object = nn.Embedding(grid["n_object"], width)
                 self.cell_color = nn.Embedding(grid["n_color"], width)
                 self.cell_state = nn.Embedding(grid["n_state"], width)
             else:
-                self._add_value_map(_value_key(-1, grid), grid["plane_dim"], width)
+                self._add_value_map(_value_key(grid_task.index, grid), grid["plane_dim"], width)
             self.direction = nn.Embedding(grid["n_directions"], width)
             self.words = nn.Embedding(grid["vocab_size"], width, padding_idx=0)
 
