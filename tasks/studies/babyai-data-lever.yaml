@@ -1,0 +1,18 @@
+name: babyai-data-lever
+description: >
+  The data lever of the BabyAI table (issue 15, docs/babyai.md): the table's 8000-step `pdit` and
+  `dt` runs again with four times the bot data, 12000 episodes per level instead of 3000, all else
+  identical (recipe, steps, seed, evaluation). Its datasets share names with the table's, so run it
+  in its own GENERALIST_HOME.
+recipe: babyai-paper-cpu
+data:
+  - {task: babyai/goto-redball, quality: expert, episodes: 12000, seed: 0}
+  - {task: babyai/goto-local, quality: expert, episodes: 12000, seed: 0}
+  - {task: babyai/pickup-loc, quality: expert, episodes: 12000, seed: 0}
+  - {task: babyai/putnext-local, quality: expert, episodes: 12000, seed: 0}
+evaluation:
+  tasks: [babyai/goto-redball, babyai/goto-local, babyai/pickup-loc, babyai/putnext-local]
+  episodes: 100
+runs:
+  pdit-8000-steps: {overrides: [model.variant=pdit, training.steps=8000], seeds: [0]}
+  dt-8000-steps: {overrides: [model.variant=dt, training.steps=8000], seeds: [0]}
