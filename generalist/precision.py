@@ -1,12 +1,14 @@
 """Numeric precision of the model's maths: `fp32`, or `bf16` autocast.
 
-On the CPUs this project runs on (AMX and AVX-512 bf16 units) a bf16 matrix multiply runs at
-five to eight times the fp32 rate, so bf16 autocast is the training default; the weights and the
+On a CPU with bf16 matrix units (AMX, or AVX-512 bf16) a bf16 matrix multiply runs at five to
+eight times the fp32 rate, so there bf16 autocast is the training default; the weights and the
 optimiser stay fp32 (autocast casts the inputs of each matrix product, keeps reductions such as
 LayerNorm in fp32). docs/performance.md has the measurements, and the learning comparison that
-shows bf16 trains as well as fp32.
+shows bf16 trains as well as fp32. On a CPU without them (AVX2 only) torch emulates bf16 and a
+matrix multiply runs at under 1% of the fp32 rate (measured: 1 against 152 GFLOP/s on an AVX2
+EPYC), so the default, `auto`, resolves to fp32 there: `resolve_mixed_precision`.
 
-Training sets it with `training.mixed_precision: bf16 | fp32` (handed to Accelerate, which
+Training sets it with `training.mixed_precision: auto | bf16 | fp32` (handed to Accelerate, which
 calls fp32 "no"); rollouts and evaluation with `fp32 | bf16` (`generalist evaluate --precision`).
 """
 from __future__ import annotations
@@ -23,6 +25,26 @@ def check_precision(precision: str) -> str:
     if precision not in PRECISIONS:
         raise ValueError(f"precision {precision!r} is unknown; expected one of {PRECISIONS}")
     return precision
+
+
+def native_bf16(device: torch.device | str) -> bool:
+    """Whether `device` multiplies bf16 matrices in hardware: a CUDA device that supports bf16, or
+    a CPU with AMX bf16 tiles or AVX-512 bf16 instructions (torch's own CPU feature probe)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        capabilities = torch.cpu.get_capabilities()
+        return bool(capabilities.get("amx_bf16") or capabilities.get("avx512_bf16"))
+    return False
+
+
+def resolve_mixed_precision(setting: str, device: torch.device | str) -> str:
+    """`training.mixed_precision` as trained: `auto` becomes `bf16` where `device` has bf16
+    matrix units (`native_bf16`) and `fp32` elsewhere; any other value is kept as written."""
+    if setting != "auto":
+        return setting
+    return "bf16" if native_bf16(device) else "fp32"
 
 
 def autocast(precision: str, device: torch.device | str) -> contextlib.AbstractContextManager:

@@ -30,7 +30,7 @@ from .tasks import DOMAIN_MODALITY, get_task, load_mixture
 from .tokenization import GRID_MODES, PATCH_SIZES
 
 #: `training.mixed_precision`'s values (see `TrainingSettings`).
-MIXED_PRECISIONS = ("bf16", "fp32", "no", "fp16")
+MIXED_PRECISIONS = ("auto", "bf16", "fp32", "no", "fp16")
 
 
 def _betas(value: Any) -> str | None:
@@ -45,7 +45,7 @@ def _mixture(value: Any) -> str | None:
 
 def _mixed_precision(value: Any) -> str | None:
     if isinstance(value, bool):
-        return "one of ['bf16', 'fp32', 'fp16'] (a bare no in YAML reads as false: write fp32)"
+        return "one of ['auto', 'bf16', 'fp32', 'fp16'] (a bare no in YAML reads as false: write fp32)"
     return checks.one_of(MIXED_PRECISIONS)(value)
 
 
@@ -85,9 +85,11 @@ class TrainingSettings:
     steps: int = setting(1000, checks.integer(1), "optimiser steps")
     batch_size: int = setting(64, checks.integer(1), "windows per micro-batch (per process)")
     grad_accum: int = setting(1, checks.integer(1), "micro-batches per optimiser step")
-    mixed_precision: str = setting("bf16", _mixed_precision,
-                                   "bf16 autocast (measured several times faster on this class of CPU with equal "
-                                   "learning, docs/performance.md), fp32 (also spelt `no`, Accelerate's name) or fp16")
+    mixed_precision: str = setting("auto", _mixed_precision,
+                                   "`auto`: bf16 autocast where the device has bf16 matrix units (AMX or AVX-512 "
+                                   "bf16: measured several times faster with equal learning, docs/performance.md), "
+                                   "fp32 where it has not (emulated bf16 is 100x slower); or bf16, fp32 (also "
+                                   "spelt `no`, Accelerate's name), fp16")
     seed: int = setting(0, checks.integer(0), "seeds the initial weights and the window sampler")
     batching: str = setting("single_task", checks.one_of(("single_task", "mixed")),
                             "`single_task` micro-batches (one task per step; measured faster per window, "

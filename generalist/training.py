@@ -50,6 +50,7 @@ from .errors import ChangedRecipeError, MissingFileError
 from .factory import build_model
 from .io import atomic_directory, atomic_write_text, explain_disk_full
 from .modeling_pdit import PDiTForMultiTask
+from .precision import resolve_mixed_precision
 from .recipes import dataset_quality, load_recipe, mixture_weights, recipe_changes, structural_changes, validate_recipe
 from .tasks import get_task
 from .tokenization import UnifiedTokenizer
@@ -69,14 +70,17 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     changes = check_resumed_recipe(out, recipe, allow_recipe_change)
     if run["threads"]:
         torch.set_num_threads(int(run["threads"]))
+    on_cpu = bool(run["cpu"]) or not torch.cuda.is_available()
+    precision = resolve_mixed_precision(run["mixed_precision"], "cpu" if on_cpu else "cuda")
     accelerator = Accelerator(
-        cpu=bool(run["cpu"]) or not torch.cuda.is_available(),
+        cpu=on_cpu,
         gradient_accumulation_steps=run["grad_accum"],
-        mixed_precision="no" if run["mixed_precision"] == "fp32" else run["mixed_precision"],
+        mixed_precision="no" if precision == "fp32" else precision,
         log_with=recipe["logging"]["tracker"] or None,
         project_dir=str(out),
         kwargs_handlers=[DistributedDataParallelKwargs(find_unused_parameters=True)],  # absent tasks' heads
     )
+    accelerator.print(f"mixed precision: {precision} (training.mixed_precision: {run['mixed_precision']})")
     weights = mixture_weights(recipe)
     tables = load_training_data(recipe, weights)  # fails here, before any training, on a missing dataset
     resume_from = latest_checkpoint(out)
@@ -410,6 +414,7 @@ def write_rank_record(accelerator: Accelerator, model: torch.nn.Module, out: Pat
     """out/ranks/rank-R.json: which data this rank saw first and a digest of its final weights, so
     a multi-process run can be checked (different shards, identical weights)."""
     record = {"rank": accelerator.process_index, "world_size": accelerator.num_processes,
+              "mixed_precision": "fp32" if accelerator.mixed_precision == "no" else accelerator.mixed_precision,
               "first_batch_digest": first_digest,
               "weights_digest": tensor_digest(dict(accelerator.unwrap_model(model).state_dict()))}
     atomic_write_text(out / "ranks" / f"rank-{accelerator.process_index}.json", json.dumps(record))

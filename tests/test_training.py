@@ -145,3 +145,26 @@ def test_each_recipe_setting_is_declared_once_with_its_default_check_and_help():
     assert recipes.DEFAULTS["optimizer"]["betas"] is not recipes.RecipeSettings().optimizer.betas  # copies
     docs = Path(__file__).resolve().parents[1] / "docs" / "recipes.md"
     assert recipes.settings_table() in docs.read_text(encoding="utf-8"), "docs/recipes.md: rerun settings_table()"
+
+
+@pytest.mark.parametrize(("capabilities", "expected"), [
+    ({"amx_bf16": True, "avx512_bf16": True}, "bf16"),   # a Xeon with AMX
+    ({"amx_bf16": False, "avx512_bf16": True}, "bf16"),  # AVX-512 bf16 instructions only
+    ({"amx_bf16": False, "avx512_bf16": False}, "fp32"),  # AVX2 only: bf16 would be emulated
+])
+def test_auto_mixed_precision_is_bf16_only_where_the_cpu_multiplies_bf16_in_hardware(monkeypatch, capabilities,
+                                                                                     expected):
+    from generalist.precision import resolve_mixed_precision
+
+    monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: {"cpu_name": "test", **capabilities})
+    assert resolve_mixed_precision("auto", "cpu") == expected
+    assert resolve_mixed_precision("bf16", "cpu") == "bf16" and resolve_mixed_precision("fp32", "cpu") == "fp32"
+
+
+def test_training_records_the_precision_it_ran_in(home, tmp_path):
+    from generalist.precision import resolve_mixed_precision
+
+    out = tmp_path / "run"
+    train(load_recipe("quickstart", recipe_overrides(out, 2, **{"training.mixed_precision": "auto"})))
+    record = json.loads((out / "ranks" / "rank-0.json").read_text())
+    assert record["mixed_precision"] == resolve_mixed_precision("auto", "cpu")
