@@ -16,10 +16,10 @@ runs:
   pdit: {overrides: [model.variant=pdit], seeds: [0, 1, 2]}
   dt: {overrides: [model.variant=dt], seeds: [0, 1, 2]}
   gato: {overrides: [model.variant=gato], seeds: [0, 1, 2]}
-  vanilla: {overrides: [model.variant=vanilla], seeds: [0]}
-  no_dense: {overrides: [model.variant=no_dense], seeds: [0]}
-  no_perceiver: {overrides: [model.variant=no_perceiver], seeds: [0]}
-  no_decider: {overrides: [model.variant=no_decider], seeds: [0]}
+  vanilla: {overrides: [model.variant=vanilla], seeds: [0, 1, 2]}
+  no_dense: {overrides: [model.variant=no_dense], seeds: [0, 1, 2]}
+  no_perceiver: {overrides: [model.variant=no_perceiver], seeds: [0]}  # on BabyAI the same network as dt (its 3 seeds)
+  no_decider: {overrides: [model.variant=no_decider], seeds: [0, 1, 2]}
   # the steps lever (docs/babyai.md): the same recipe trained four times as long
   pdit-8000-steps: {overrides: [model.variant=pdit, training.steps=8000], seeds: [0]}
   dt-8000-steps: {overrides: [model.variant=dt, training.steps=8000], seeds: [0]}
