@@ -23,7 +23,7 @@ COMMANDS = {
     "train": ("generalist.training", "train one model over a mixture of tasks"),
     "evaluate": ("generalist.evaluation", "evaluate a checkpoint (or a random policy) in the real environments"),
     "study": ("generalist.studies", "run a study (variants x seeds on identical data) and render its tables from results/"),
-    "benchmark": ("generalist.benchmarks", "measure throughput: training, sampler, rollout, rl"),
+    "benchmark": ("generalist.benchmarks", "measure throughput: training, sampler, rollout, rl, sac"),
     "viz": ("generalist.viz", "attention maps and Grad-CAM pictures"),
     "ppo": ("generalist.integrations.ppo", "online PPO (stable-baselines3) with the PDiT trunk as features extractor"),
     "cql": ("generalist.integrations.cql", "offline CQL (TorchRL) with a PDiT actor on MuJoCo datasets"),

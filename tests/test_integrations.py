@@ -128,3 +128,17 @@ def test_torchrl_leaves_gymnasium_and_ale_alone() -> None:
     assert (major, minor) >= (1, 2)
     gym.register_envs(ale_py)
     assert "ALE/Pong-v5" in gym.registry
+
+
+def test_sac_benchmark_trains_the_real_sac_and_names_a_missing_implementation() -> None:
+    import importlib.util
+
+    from generalist.benchmarks import sac
+
+    result = sac.run("mujoco/hopper", steps=20, warmup=40, train_freqs=[1, 4], repeats=1)
+    measured = {(r["what"], r["network"]) for r in result["rows"]}
+    assert all(r["value"] > 0 and len(r["runs"]) == 1 for r in result["rows"])
+    assert ("SAC mujoco/hopper, 4 update(s) every 4 step(s)", "stable-baselines3") in measured
+    installed = importlib.util.find_spec("sbx") is not None
+    assert ("sbx" in result["missing"]) != installed
+    assert ("not installed" in sac.markdown(result)) != installed

@@ -3,7 +3,8 @@
 Every benchmark prints ratios measured in one run (the machines here are shared and noisy):
 `training` (PDiT, its variants and baselines beside transformers' Decision Transformer),
 `sampler` (the data loader against a training step, and memory on a dataset larger than RAM),
-`rollout` (the perceiver cache, evaluation throughput) and `rl` (PPO and CQL with PDiT).
+`rollout` (the perceiver cache, evaluation throughput), `rl` (PPO and CQL with PDiT) and `sac`
+(the behaviour policies' SAC against sbx's JAX SAC).
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ BENCHMARKS = {
     "sampler": "generalist.benchmarks.sampler",
     "rollout": "generalist.benchmarks.rollout",
     "rl": "generalist.benchmarks.rl",
+    "sac": "generalist.benchmarks.sac",
 }
 
 

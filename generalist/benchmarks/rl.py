@@ -15,7 +15,6 @@ import argparse
 import functools
 import json
 import platform
-import statistics
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -23,6 +22,7 @@ from typing import Any
 
 import torch
 
+from generalist.benchmarks.alternate import measure_alternately, rows_markdown
 from generalist.integrations.cql import CQLSettings, build_agent, load_transitions
 from generalist.integrations.ppo import PPOSettings, build_ppo
 from generalist.io import atomic_write_text
@@ -53,29 +53,18 @@ def cql_steps_per_second(settings: CQLSettings, data: Any, tokenizer: Any, warmu
     return settings.steps / (time.perf_counter() - start)
 
 
-def _measure(rows: list[dict[str, Any]], what: str, unit: str, measures: dict[str, Any], repeats: int) -> None:
-    """Alternate the networks' measurements `repeats` times (A B A B ...), so a change of load on
-    a shared machine hits both; report the median and the range."""
-    values: dict[str, list[float]] = {name: [] for name in measures}
-    for _ in range(repeats):
-        for name, measure in measures.items():
-            values[name].append(measure())
-    for name, runs in values.items():
-        rows.append({"what": what, "network": name, "unit": unit, "value": statistics.median(runs), "runs": runs})
-
-
 def run(atari_task: str, ppo_steps: int, cartpole_steps: int, cql_quality: str, cql_steps: int,
         preset: str, patch_size: int, repeats: int = 3) -> dict[str, Any]:
     rows: list[dict[str, Any]] = []
     atari = PPOSettings(task=atari_task, steps=ppo_steps, preset=preset, patch_size=patch_size)
-    _measure(rows, f"PPO {atari_task}", "env steps/s", {
+    measure_alternately(rows, f"PPO {atari_task}", "env steps/s", {
         e: functools.partial(ppo_steps_per_second, replace(atari, extractor=e)) for e in ("nature-cnn", "pdit")}, repeats)
     cartpole = PPOSettings(task="CartPole-v1", steps=cartpole_steps, preset=preset)
-    _measure(rows, "PPO CartPole-v1", "env steps/s", {
+    measure_alternately(rows, "PPO CartPole-v1", "env steps/s", {
         e: functools.partial(ppo_steps_per_second, replace(cartpole, extractor=e)) for e in ("mlp", "pdit")}, repeats)
     cql = CQLSettings(quality=cql_quality, steps=cql_steps, preset=preset)
     data, tokenizer = load_transitions(cql.task, cql.quality)
-    _measure(rows, f"CQL {cql.task} {cql_quality} (batch {cql.batch_size})", "gradient steps/s", {
+    measure_alternately(rows, f"CQL {cql.task} {cql_quality} (batch {cql.batch_size})", "gradient steps/s", {
         f"{a} actor": functools.partial(cql_steps_per_second, replace(cql, actor=a), data, tokenizer)
         for a in ("mlp", "pdit")}, repeats)
     return {"rows": rows, "settings": {"atari_task": atari_task, "ppo_steps": ppo_steps, "cartpole_steps": cartpole_steps,
@@ -86,10 +75,7 @@ def run(atari_task: str, ppo_steps: int, cartpole_steps: int, cql_quality: str, 
 
 
 def markdown(result: dict[str, Any]) -> str:
-    lines = ["| measurement | network | throughput (median) | runs |", "|---|---|---|---|"]
-    lines += [f"| {r['what']} | {r['network']} | {r['value']:.1f} {r['unit']} | "
-              f"{', '.join(f'{v:.1f}' for v in r['runs'])} |" for r in result["rows"]]
-    return "\n".join(lines) + "\n"
+    return rows_markdown(result["rows"], "network")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
