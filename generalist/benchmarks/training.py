@@ -13,7 +13,9 @@ through the real sampler and collator), seconds per optimiser step (forward, bac
 - `fp32`: attention-weight dropout off (`attention_dropout: 0`, the default), the project's
   residual dropout (`generalist.dropout`, a cheaper mask);
 - `bf16, torch dropout`: bf16 autocast with torch's `nn.Dropout` back on the residual branches;
-- `bf16`: bf16 autocast and the project's dropout (the training default),
+- `bf16`: bf16 autocast and the project's dropout (the training default where the CPU has bf16
+  matrix units; on one without them bf16 is emulated at about 1 GFLOP/s, so the bf16 rows are
+  skipped there and the run says so),
 
 then the speed-up over the former default, achieved FLOP/s against the matmul peak *of the
 precision used* (both peaks measured in this run), and the share of the step's CPU time spent in
@@ -44,7 +46,7 @@ from ..configuration_pdit import PRESETS, VARIANT_RECORDS, VARIANTS
 from ..data import WindowCollator, WindowSampler, load_episodes
 from ..dropout import Dropout
 from ..factory import build_model
-from ..precision import autocast
+from ..precision import autocast, native_bf16
 from ..tokenization import UnifiedTokenizer
 
 MUJOCO_TASK = "mujoco/hopper"
@@ -196,9 +198,10 @@ def hf_dt_loss(model: DecisionTransformerModel, sub: dict[str, Any]) -> Callable
 
 
 def step_table(presets: list[str], tasks: tuple[str, ...], batch_size: int, steps: int,
-               peaks: dict[str, float], show_profiles: bool = False) -> list[dict[str, Any]]:
-    """The step table's rows: one per (preset, task batch, configuration), plus DT per preset.
-    With `show_profiles`, each configuration's top ops are printed as they are measured."""
+               peaks: dict[str, float], show_profiles: bool = False,
+               configs: tuple[tuple[str, str, bool, bool], ...] = STEP_CONFIGS) -> list[dict[str, Any]]:
+    """The step table's rows: one per (preset, task batch, configuration of `configs`), plus DT
+    per preset. With `show_profiles`, each configuration's top ops are printed as they are measured."""
     rows, tables = [], load_tables(tasks)
     for preset in presets:
         sizes = PRESETS[preset]
@@ -207,7 +210,7 @@ def step_table(presets: list[str], tasks: tuple[str, ...], batch_size: int, step
         for task in tasks:
             batch = batches[task]
             steps_by_config, flops = {}, None
-            for name, precision, attention_dropout, torch_dropout in STEP_CONFIGS:
+            for name, precision, attention_dropout, torch_dropout in configs:
                 torch.manual_seed(0)
                 model = build_model([task], preset=preset, tokenizer=tokenizer,
                                     attention_dropout=sizes["dropout"] if attention_dropout else 0.0)
@@ -216,8 +219,8 @@ def step_table(presets: list[str], tasks: tuple[str, ...], batch_size: int, step
                 flops = flops or step_flops(loss)
                 steps_by_config[name] = optimiser_step(model, loss, precision)
             seconds = time_interleaved(steps_by_config, steps)
-            reference = seconds[STEP_CONFIGS[0][0]]
-            for name, precision, *_ in STEP_CONFIGS:
+            reference = seconds[configs[0][0]]
+            for name, precision, *_ in configs:
                 events = profile_step(steps_by_config[name])
                 if show_profiles:
                     print(f"\n{preset}, {task}, {name}: top ops of one step\n{top_ops(events)}", flush=True)
@@ -336,12 +339,19 @@ def main(argv: list[str] | None = None) -> int:
     elif "GENERALIST_HOME" not in os.environ:
         os.environ["GENERALIST_HOME"] = os.path.join(tempfile.gettempdir(), "generalist-benchmark")
     torch.manual_seed(0)
-    peaks = {"fp32": matmul_peak(torch.float32), "bf16": matmul_peak(torch.bfloat16)}
-    print(f"{torch.get_num_threads()} threads; matmul peak (2048^2): fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, "
+    native = native_bf16("cpu")
+    # emulated bf16 runs near 1 GFLOP/s: a 512^2 product once shows it without a minutes-long wait
+    peaks = {"fp32": matmul_peak(torch.float32),
+             "bf16": matmul_peak(torch.bfloat16) if native else matmul_peak(torch.bfloat16, size=512, repeats=1)}
+    print(f"{torch.get_num_threads()} threads; matmul peak: fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, "
           f"bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s ({peaks['bf16'] / peaks['fp32']:.1f}x)")
+    configs = STEP_CONFIGS if native else tuple(c for c in STEP_CONFIGS if c[1] == "fp32")
+    if not native:
+        print("this CPU has no bf16 matrix units (neither AMX nor AVX-512 bf16): torch emulates bf16, so its steps are "
+              "not timed, and training's `auto` precision is fp32 here")
     if args.variants:
         return print_variant_table(args, peaks["fp32"])
-    rows = step_table(args.presets, tuple(args.tasks), args.batch_size, args.steps, peaks, args.profiles)
+    rows = step_table(args.presets, tuple(args.tasks), args.batch_size, args.steps, peaks, args.profiles, configs)
     print(format_step_table(rows))
     if args.out:
         Path(args.out).write_text(json.dumps({"peaks": peaks, "threads": torch.get_num_threads(), "rows": rows}, indent=1))
