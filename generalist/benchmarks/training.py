@@ -344,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
     peaks = {"fp32": matmul_peak(torch.float32),
              "bf16": matmul_peak(torch.bfloat16) if native else matmul_peak(torch.bfloat16, size=512, repeats=1)}
     print(f"{torch.get_num_threads()} threads; matmul peak: fp32 {peaks['fp32'] / 1e9:.0f} GFLOP/s, "
-          f"bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s ({peaks['bf16'] / peaks['fp32']:.1f}x)")
+          f"bf16 {peaks['bf16'] / 1e9:.0f} GFLOP/s ({peaks['bf16'] / peaks['fp32']:.2g}x)")
     configs = STEP_CONFIGS if native else tuple(c for c in STEP_CONFIGS if c[1] == "fp32")
     if not native:
         print("this CPU has no bf16 matrix units (neither AMX nor AVX-512 bf16): torch emulates bf16, so its steps are "
