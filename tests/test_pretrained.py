@@ -17,7 +17,7 @@ def test_the_babyai_release_loads_through_automodel_with_its_tokenizer() -> None
     assert model.config.variant == "pdit" and model.tokenizer is not None
     assert model.config.task_names == ["babyai/goto-redball", "babyai/goto-local", "babyai/pickup-loc",
                                        "babyai/putnext-local"]
-    assert "| babyai/goto-redball | 100 | 0.575 |" in (BABYAI / "README.md").read_text(encoding="utf-8")
+    assert "| babyai/goto-redball | 100 | 0.68 |" in (BABYAI / "README.md").read_text(encoding="utf-8")
 
 
 @pytest.mark.slow
