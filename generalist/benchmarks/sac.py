@@ -31,19 +31,15 @@ IMPLEMENTATIONS = ("stable-baselines3", "sbx")
 
 
 def _sac(implementation: str, task: str, seed: int, learning_starts: int, train_freq: int) -> Any:
-    from stable_baselines3.common.monitor import Monitor
-
-    from generalist.data.behaviour import _SingleKey
+    from generalist.data.behaviour import sac_env
     from generalist.data.policies import SAC_KWARGS, SAC_NET_ARCH
-    from generalist.envs import make_env
 
     if implementation == "sbx":
         from sbx import SAC
     else:
         from stable_baselines3 import SAC
     settings = {**SAC_KWARGS, "train_freq": train_freq, "gradient_steps": train_freq}
-    env = Monitor(_SingleKey(make_env(task, seed=seed), "state"))
-    return SAC("MlpPolicy", env, learning_starts=learning_starts, seed=seed, verbose=0,
+    return SAC("MlpPolicy", sac_env(task, seed), learning_starts=learning_starts, seed=seed, verbose=0,
                policy_kwargs={"net_arch": SAC_NET_ARCH}, **settings)
 
 

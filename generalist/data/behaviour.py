@@ -121,6 +121,14 @@ def _sac_policy_card_eval(task: TaskSpec, weights: Path) -> dict[str, Any]:
             "eval_stochastic": seeded_evaluation(task, PolicySpec("sac", str(weights)))}
 
 
+def sac_env(task: str | TaskSpec, seed: int) -> gym.Env:
+    """The environment SAC trains and is evaluated on: the task's own (the harness's pipeline),
+    its state array as the observation, episodes recorded by SB3's Monitor."""
+    from stable_baselines3.common.monitor import Monitor
+
+    return Monitor(_SingleKey(make_env(task, seed=seed), "state"))
+
+
 class _SACRun:
     """One resumable SAC training run of a task, checkpointed under `<home>/policies/<task>/sac-run/`.
 
@@ -139,13 +147,12 @@ class _SACRun:
     def __init__(self, task: TaskSpec, seed: int, buffer_size: int, learning_starts: int, eval_every: int,
                  eval_episodes: int) -> None:
         from stable_baselines3 import SAC
-        from stable_baselines3.common.monitor import Monitor
 
         self.task, self.seed, self.learning_starts = task, seed, learning_starts
         self.eval_every, self.eval_episodes = eval_every, eval_episodes
         self.directory = policy_dir(task) / "sac-run"
-        env = Monitor(_SingleKey(make_env(task, seed=seed), "state"))
-        self.eval_env = Monitor(_SingleKey(make_env(task, seed=seed + 1_000_003), "state"))
+        env = sac_env(task, seed)
+        self.eval_env = sac_env(task, seed + 1_000_003)
         self.model = SAC("MlpPolicy", env, learning_starts=learning_starts, seed=seed, verbose=0,
                          policy_kwargs={"net_arch": SAC_NET_ARCH}, buffer_size=max(buffer_size, 1), **SAC_KWARGS)
         self.history: list[tuple[int, float]] = []
