@@ -40,11 +40,12 @@ def native_bf16(device: torch.device | str) -> bool:
 
 
 def resolve_mixed_precision(setting: str, device: torch.device | str) -> str:
-    """`training.mixed_precision` as trained: `auto` becomes `bf16` where `device` has bf16
-    matrix units (`native_bf16`) and `fp32` elsewhere; any other value is kept as written."""
-    if setting != "auto":
-        return setting
-    return "bf16" if native_bf16(device) else "fp32"
+    """`training.mixed_precision` as trained, by one name: `auto` becomes `bf16` where `device` has
+    bf16 matrix units (`native_bf16`) and `fp32` elsewhere; `no` (Accelerate's name) is `fp32`;
+    any other value is kept as written."""
+    if setting == "auto":
+        return "bf16" if native_bf16(device) else "fp32"
+    return "fp32" if setting == "no" else setting
 
 
 def autocast(precision: str, device: torch.device | str) -> contextlib.AbstractContextManager:

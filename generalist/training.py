@@ -174,7 +174,7 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     if accelerator.is_main_process:
         with explain_disk_full("the final model", final):
             unwrapped.save_pretrained(final, evaluation_results=results)
-    write_rank_record(accelerator, model, out, first_digest)
+    write_rank_record(accelerator, model, out, first_digest, precision)
     accelerator.end_training()
     return final
 
@@ -410,11 +410,13 @@ def _write_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Pat
                 shutil.copytree(path / "model", best, dirs_exist_ok=True)
 
 
-def write_rank_record(accelerator: Accelerator, model: torch.nn.Module, out: Path, first_digest: str | None) -> None:
+def write_rank_record(accelerator: Accelerator, model: torch.nn.Module, out: Path, first_digest: str | None,
+                      precision: str) -> None:
     """out/ranks/rank-R.json: which data this rank saw first and a digest of its final weights, so
-    a multi-process run can be checked (different shards, identical weights)."""
+    a multi-process run can be checked (different shards, identical weights), and the precision
+    it trained in (`resolve_mixed_precision`'s name)."""
     record = {"rank": accelerator.process_index, "world_size": accelerator.num_processes,
-              "mixed_precision": "fp32" if accelerator.mixed_precision == "no" else accelerator.mixed_precision,
+              "mixed_precision": precision,
               "first_batch_digest": first_digest,
               "weights_digest": tensor_digest(dict(accelerator.unwrap_model(model).state_dict()))}
     atomic_write_text(out / "ranks" / f"rank-{accelerator.process_index}.json", json.dumps(record))
