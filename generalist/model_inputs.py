@@ -114,7 +114,7 @@ def check_observations(task: TaskEntry, obs: Mapping[str, Tensor], lead: tuple[i
     elif tokens["modality"] == "state":
         expected = {"state_tokens": ((tokens["n_tokens"], tokens["token_dim"]), True)}
     else:
-        grid = {"cells": ((tokens["n_grid_tokens"], 3), False)} if tokens["grid_mode"] == "cell" else \
+        grid = {"cells": ((tokens["plane_dim"], 3), False)} if tokens["grid_mode"] != "plane" else \
             {"planes": ((tokens["n_grid_tokens"], tokens["plane_dim"]), True)}
         # The word slots may be trimmed (tokenization.trim_unused_words), never widened.
         words = obs.get("mission", torch.empty(0)).shape[-1:]

@@ -203,6 +203,14 @@ class ObservationEmbedding(nn.Module):
                 self.cell_object = nn.Embedding(grid["n_object"], width)
                 self.cell_color = nn.Embedding(grid["n_color"], width)
                 self.cell_state = nn.Embedding(grid["n_state"], width)
+            elif grid["grid_mode"] == "onehot":
+                # One row per (channel, cell, id): a channel's token is the linear map of its
+                # plane one-hot encoded, so an id is a category, not a magnitude.
+                # (Plain ints, not a buffer: from_pretrained builds modules on the meta device.)
+                sizes, n_cells = (grid["n_object"], grid["n_color"], grid["n_state"]), grid["plane_dim"]
+                self.cell_value_offsets = [[n_cells * sum(sizes[:c]) + cell * size for cell in range(n_cells)]
+                                           for c, size in enumerate(sizes)]
+                self.cell_values = nn.Embedding(n_cells * sum(sizes), width)
             else:
                 self._add_value_map(_value_key(grid_task.index, grid), grid["plane_dim"], width)
             self.direction = nn.Embedding(grid["n_directions"], width)
@@ -223,6 +231,11 @@ class ObservationEmbedding(nn.Module):
         if token_spec["grid_mode"] == "cell":
             cells = obs["cells"]
             grid = self.cell_object(cells[..., 0]) + self.cell_color(cells[..., 1]) + self.cell_state(cells[..., 2])
+        elif token_spec["grid_mode"] == "onehot":
+            cells = obs["cells"]
+            rows = cells.transpose(-1, -2) + torch.tensor(self.cell_value_offsets, device=cells.device)  # [..., 3, 49]
+            bags = F.embedding_bag(rows.reshape(-1, rows.shape[-1]), self.cell_values.weight, mode="sum")
+            grid = bags.view(rows.shape[:-1] + (-1,))
         else:
             grid = self.value[_value_key(task.index, token_spec)](obs["planes"])
         # Mission slots may come trimmed to the batch's longest mission

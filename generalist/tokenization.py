@@ -7,10 +7,11 @@ The output contract (keys, dtypes, shapes) is docs/architecture.md's "Tokenizer 
 - state (MuJoCo): `state_tokens` float32 `[..., ceil(D/e), e]`, the state normalised with the
   training data's per-entry mean and std, grouped `e = entries_per_patch` entries per token, the
   last group zero-padded. Std is floored at 1e-6 so a constant entry maps to 0 instead of inf/nan.
-- grid (BabyAI): `cells` int64 `[..., 49, 3]` (object, colour, state ids; token i*7+j is the
-  view's `image[i, j]`, which minigrid indexes [x, y]) or, in plane mode, `planes` float32
-  `[..., 3, 49]` (each channel of the view one token, holding raw ids, the released code's
-  choice); `direction` int64 `[...]`; `mission` int64 `[..., M]` word ids (0 = PAD, 1 = UNK);
+- grid (BabyAI): `cells` int64 `[..., 49, 3]` (object, colour, state ids; cell i*7+j is the
+  view's `image[i, j]`, which minigrid indexes [x, y]), in cell mode one token per cell and in
+  onehot mode one token per channel (the model embeds every (cell, id) pair and sums over the
+  view), or, in plane mode, `planes` float32 `[..., 3, 49]` (each channel of the view one token,
+  holding raw ids, the released code's choice); `direction` int64 `[...]`; `mission` int64 `[..., M]` word ids (0 = PAD, 1 = UNK);
   `mission_mask` bool `[..., M]`, True on words.
 
 Inputs are numpy arrays or torch tensors with any leading dims; outputs are torch tensors on the
@@ -50,7 +51,9 @@ CONFIG_NAME = "tokenizer_config.json"
 PAD_ID, UNK_ID = 0, 1
 PAD_TOKEN, UNK_TOKEN = "<pad>", "<unk>"
 PATCH_SIZES = (6, 12, 42)  # the paper's search; all divide 84
-GRID_MODES = ("cell", "plane")
+GRID_MODES = ("cell", "plane", "onehot")
+#: The grid modes that perceive one token per channel plane (object, colour, state) of the view.
+CHANNEL_MODES = ("plane", "onehot")
 STD_FLOOR = 1e-6
 N_DIRECTIONS = 4
 FRAME_SIZE = 84
@@ -110,7 +113,8 @@ class UnifiedTokenizer:
         tasks: the tasks (TaskSpecs or names) this tokenizer serves.
         patch_size: Atari patch side P, one of 6, 12, 42.
         entries_per_patch: MuJoCo state entries per token (1 = the paper's one token per entry).
-        grid_mode: "cell" (one token per view cell) or "plane" (one token per channel plane).
+        grid_mode: "cell" (one token per view cell), "plane" (one token per channel plane, its raw
+            ids mapped linearly) or "onehot" (one token per channel plane, its cells one-hot).
         max_mission_words: BabyAI mission length M after padding; a longer mission is an error.
         vocabulary: BabyAI words by id, starting with "<pad>", "<unk>"; default tokenizers/babyai_vocab.json.
         normalization: `{task: {"mean": [...], "std": [...]}}` for state tasks (e.g. from `to_dict`).
@@ -171,7 +175,7 @@ class UnifiedTokenizer:
         if card.modality == "state":
             e = self.entries_per_patch
             return {"modality": "state", "n_tokens": math.ceil(card.state_dim / e), "token_dim": e, "state_dim": card.state_dim}
-        n_grid = VIEW_SIZE * VIEW_SIZE if self.grid_mode == "cell" else 3
+        n_grid = len(GRID_CHANNEL_SIZES) if self.grid_mode in CHANNEL_MODES else VIEW_SIZE * VIEW_SIZE
         return {
             "modality": "grid",
             "grid_mode": self.grid_mode,
@@ -289,7 +293,7 @@ class UnifiedTokenizer:
         if ((direction < 0) | (direction >= N_DIRECTIONS)).any():
             raise ValueError(f"{card.name}: field 'direction' must lie in [0, {N_DIRECTIONS}), got {direction.unique().tolist()}")
         mission = torch.from_numpy(self._mission_ids(card, observations["mission"], lead)).to(image.device)
-        grid = {"cells": cells} if self.grid_mode == "cell" else {
+        grid = {"cells": cells} if self.grid_mode != "plane" else {
             "planes": image.movedim(-1, -3).reshape(*lead, 3, VIEW_SIZE * VIEW_SIZE).to(torch.float32)
         }
         return {**grid, "direction": direction, "mission": mission, "mission_mask": mission != PAD_ID}

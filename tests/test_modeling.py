@@ -11,7 +11,7 @@ from transformers import AutoConfig, AutoModel
 from generalist import PDiTConfig, PDiTForMultiTask
 from generalist.configuration_pdit import LAYOUTS, VARIANT_RECORDS, VARIANTS
 from generalist.factory import build_model
-from generalist.tokenization import UnifiedTokenizer
+from generalist.tokenization import GRID_CHANNEL_SIZES, UnifiedTokenizer
 
 from conftest import DOMAIN_TASKS, make_tokenizer, mixed_batch, task_batch
 
@@ -134,6 +134,31 @@ def test_perceiver_is_shared_across_timesteps(tokenizer):
     n_perceiver = sum(p.numel() for p in model.perceiver.parameters())
     longer = tiny(tokenizer, "pdit", context_length=2 * K)
     assert sum(p.numel() for p in longer.perceiver.parameters()) == n_perceiver  # no per-timestep weights
+
+
+@pytest.mark.parametrize("variant", ["pdit", "dt"])
+def test_onehot_grid_tokens_map_each_channels_one_hot_plane_linearly(tmp_path, variant):
+    """In onehot mode a channel's token is W_c @ one_hot(plane_c): an id is a category, and where
+    it lies matters; the embedding survives a save/load round trip."""
+    task = "babyai/goto-redball"
+    tokenizer = make_tokenizer((task,), grid_mode="onehot")
+    model = build_model([task], preset="tiny", tokenizer=tokenizer, variant=variant, context_length=K).eval()
+    sub = task_batch(tokenizer, task, b=2, K=K)
+    embedding = model.observation_embedding if variant == "pdit" else model.flat_encoder.tokens
+    grid = embedding.observation_tokens(model.task_entry(task), sub["observations"])[0][0]
+    assert grid.shape == (2, K, 3, model.config.perceiver_width)
+    cells, weight, start = sub["observations"]["cells"], embedding.cell_values.weight, 0
+    for c, size in enumerate(GRID_CHANNEL_SIZES):
+        one_hot = torch.nn.functional.one_hot(cells[..., c], size).flatten(-2).float()  # [b, K, 49 * size]
+        rows = weight[start:start + one_hot.shape[-1]]
+        torch.testing.assert_close(grid[..., c, :], one_hot @ rows)
+        start += one_hot.shape[-1]
+    assert start == weight.shape[0]
+    model.save_pretrained(tmp_path / "ckpt")
+    loaded = AutoModel.from_pretrained(tmp_path / "ckpt").eval()
+    assert loaded.tokenizer.grid_mode == "onehot"
+    ours, theirs = model({task: sub}, return_loss=False), loaded({task: sub}, return_loss=False)
+    assert torch.equal(ours.predictions[task], theirs.predictions[task])
 
 
 def test_a_state_token_of_several_entries_is_embedded_by_its_own_bodys_map():

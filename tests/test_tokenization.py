@@ -124,7 +124,7 @@ def test_missing_statistics_are_loud(states, tmp_path):
         UnifiedTokenizer.from_pretrained(tmp_path)
 
 
-def test_grid_cell_and_plane_modes(grid_batch):
+def test_grid_cell_plane_and_onehot_modes(grid_batch):
     cell = _tokenizer().tokenize("babyai/goto-local", grid_batch)
     assert list(cell) == ["cells", "direction", "mission", "mission_mask"]
     image = grid_batch["image"]
@@ -140,6 +140,12 @@ def test_grid_cell_and_plane_modes(grid_batch):
     for c in range(3):
         np.testing.assert_array_equal(plane["planes"][:, c].numpy(), image[..., c].reshape(3, 49))
     assert tok.token_spec("babyai/goto-local")["n_grid_tokens"] == 3
+
+    onehot = _tokenizer(grid_mode="onehot")  # the cells' ids, one token per channel for the model
+    tokens = onehot.tokenize("babyai/goto-local", grid_batch)
+    assert list(tokens) == ["cells", "direction", "mission", "mission_mask"]
+    torch.testing.assert_close(tokens["cells"], cell["cells"])
+    assert onehot.token_spec("babyai/goto-local")["n_grid_tokens"] == 3
 
 
 def test_mission_words_and_mask(grid_batch):

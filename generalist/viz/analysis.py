@@ -15,7 +15,7 @@ from torch import Tensor, nn
 
 from .. import modeling_pdit
 from ..modeling_pdit import PDiTForMultiTask, frames_from_patches
-from ..tokenization import FRAME_SIZE
+from ..tokenization import CHANNEL_MODES, FRAME_SIZE
 
 DIRECTIONS = ("right", "down", "left", "up")  # minigrid's agent direction ids
 _CELL_CODES = {"wall": "W", "floor": "F", "door": "D", "key": "K", "ball": "B", "box": "X", "goal": "G",
@@ -77,7 +77,7 @@ class ObservationView:
         if self.modality == "state":  # every entry shows the value of the token that holds it
             entries = np.repeat(values, self.token_spec["token_dim"], axis=-1)[..., : self.token_spec["state_dim"]]
             return ObservationMap(None, entries)
-        if self.token_spec["grid_mode"] == "plane":
+        if self.token_spec["grid_mode"] in CHANNEL_MODES:
             return ObservationMap(None, values)
         n = self.token_spec["n_grid_tokens"]
         side = math.isqrt(n)
@@ -89,7 +89,7 @@ class ObservationView:
         if self.modality == "state":
             entries = self.card.observation.get("entries")
             return list(entries) if entries else [f"s{i}" for i in range(self.token_spec["state_dim"])]
-        planes = list(_PLANE_NAMES) if self.token_spec["grid_mode"] == "plane" else []
+        planes = list(_PLANE_NAMES) if self.token_spec["grid_mode"] in CHANNEL_MODES else []
         direction = DIRECTIONS[int(self.observations["direction"][b, k])]
         n_words = length - len(planes) - 1
         words = [self.vocabulary[int(i)] for i in self.observations["mission"][b, k, :n_words]]

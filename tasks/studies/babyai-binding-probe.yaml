@@ -1,0 +1,20 @@
+name: babyai-binding-probe
+description: >
+  Where the mission meets the grid (issue 15, docs/babyai.md): on PutNextLocal alone, with the data
+  lever's 12000 bot episodes, `pdit` against `dt` for 3000 steps, with the grid's channel planes
+  mapped linearly from their raw ids (`plane`, the table's tokenization) or one-hot per cell
+  (`onehot`: every (cell, id) pair its own embedding, summed over the view), success over 100
+  evaluation episodes. Its dataset shares its name with the table's, so run it in the data lever's
+  GENERALIST_HOME.
+recipe: babyai-putnext-probe
+overrides: [optimizer.lr=1.0e-3, training.steps=3000, checkpoint.every=1000]
+data:
+  - {task: babyai/putnext-local, quality: expert, episodes: 12000, seed: 0}
+evaluation:
+  tasks: [babyai/putnext-local]
+  episodes: 100
+runs:
+  pdit-plane: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane], seeds: [0]}
+  dt-plane: {overrides: [model.variant=dt, tokenizer.grid_mode=plane], seeds: [0]}
+  pdit-onehot: {overrides: [model.variant=pdit, tokenizer.grid_mode=onehot], seeds: [0]}
+  dt-onehot: {overrides: [model.variant=dt, tokenizer.grid_mode=onehot], seeds: [0]}
