@@ -18,3 +18,8 @@ runs:
   dt-plane: {overrides: [model.variant=dt, tokenizer.grid_mode=plane], seeds: [0]}
   pdit-onehot: {overrides: [model.variant=pdit, tokenizer.grid_mode=onehot], seeds: [0]}
   dt-onehot: {overrides: [model.variant=dt, tokenizer.grid_mode=onehot], seeds: [0]}
+  # the paper's tokenization (one token per cell), and the depth the paper's preset has (6 layers)
+  pdit-cell: {overrides: [model.variant=pdit, tokenizer.grid_mode=cell], seeds: [0]}
+  pdit-plane-layers6: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane, model.n_layers=6], seeds: [0]}
+  dt-plane-layers6: {overrides: [model.variant=dt, tokenizer.grid_mode=plane, model.n_layers=6], seeds: [0]}
+  pdit-plane-dropout0: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane, model.dropout=0.0], seeds: [0]}
