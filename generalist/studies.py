@@ -377,6 +377,12 @@ def return_cell(rows: Sequence[dict[str, Any]], task: str) -> str:
     return f"{sum(values) / len(values):.3f}" if values else ""
 
 
+def final_loss_cell(rows: Sequence[dict[str, Any]]) -> str:
+    """The mean over seeds of the last loss-curve point (the logged losses of the run's last sixth)."""
+    values = [r["training"]["loss_curve"][-1][1] for r in rows if r["training"].get("loss_curve")]
+    return f"{sum(values) / len(values):.3f}" if values else ""
+
+
 def _minutes(rows: Sequence[dict[str, Any]]) -> str:
     return f"{sum(r['training']['wall_seconds'] for r in rows) / len(rows) / 60:.0f} min"
 
@@ -409,13 +415,14 @@ def render_table(study: Study, results: dict[str, list[dict[str, Any]]]) -> str:
     rule = "|---|---|" + "---|" * len(tasks)
     success_rows = [f"| `{name}` | {len(rows)} | " + " | ".join(success_cell(rows, t) for t in tasks) + " |"
                     for name, rows in results.items()]
-    return_rows = [f"| `{name}` | {len(rows)} | " + " | ".join(return_cell(rows, t) for t in tasks) + f" | {_minutes(rows)} |"
-                   for name, rows in results.items()]
+    return_rows = [f"| `{name}` | {len(rows)} | " + " | ".join(return_cell(rows, t) for t in tasks)
+                   + f" | {final_loss_cell(rows)} | {_minutes(rows)} |" for name, rows in results.items()]
     return "\n".join([
         "Success rate, mean over seeds [95% CI: Student t over seeds; Wilson over episodes for one seed]:", "",
         head, rule, *success_rows, "",
-        "Mean return (BabyAI's 1 - 0.9 * steps / max steps on success, else 0), and training wall time per run:", "",
-        head + " training |", rule + "---|", *return_rows])
+        "Mean return (BabyAI's 1 - 0.9 * steps / max steps on success, else 0), the final training loss (the mean "
+        "logged loss of the run's last sixth) and training wall time per run:", "",
+        head + " final loss | training |", rule + "---|---|", *return_rows])
 
 
 #: JAT's expert-normalised domain scores in percent (Gallouedec et al. 2024, "Jack of All Trades,

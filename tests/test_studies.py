@@ -106,6 +106,7 @@ def test_a_study_trains_evaluates_records_and_renders(tmp_path, home) -> None:
     assert "stale" not in rendered and "| `pdit` | 1 |" in rendered and rendered.endswith("after\n")
     low, high = studies.wilson_interval(cell["successes"], 3)
     assert f"{cell['success_rate']:.3f} [{low:.2f}, {high:.2f}]" in rendered
+    assert f"| {summary['training']['loss_curve'][-1][1]:.3f} |" in rendered  # the final training loss
     assert "`dt`" not in rendered  # a run without results has no row
 
 
