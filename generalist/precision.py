@@ -14,6 +14,7 @@ calls fp32 "no"); rollouts and evaluation with `fp32 | bf16` (`generalist evalua
 from __future__ import annotations
 
 import contextlib
+import platform
 
 import torch
 
@@ -37,6 +38,12 @@ def native_bf16(device: torch.device | str) -> bool:
         capabilities = torch.cpu.get_capabilities()
         return bool(capabilities.get("amx_bf16") or capabilities.get("avx512_bf16"))
     return False
+
+
+def cpu_name() -> str:
+    """The CPU's model name (torch's feature probe; the platform's name where it has none), recorded
+    beside results because bf16's speed, and so the `auto` precision, depend on it."""
+    return torch.cpu.get_capabilities().get("cpu_name") or platform.processor() or platform.machine()
 
 
 def resolve_mixed_precision(setting: str, device: torch.device | str) -> str:

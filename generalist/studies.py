@@ -294,8 +294,7 @@ def run_one(study: Study, run: RunSpec, seed: int, runs_dir: str | Path, results
             data: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Train and evaluate one run x seed (no evaluation when the study's episodes are 0: a
     training-loss study); writes and returns its summary."""
-    import torch
-
+    from .precision import cpu_name
     from .recipes import load_recipe
 
     out = Path(runs_dir) / study.name / run_id(run, seed)
@@ -308,7 +307,7 @@ def run_one(study: Study, run: RunSpec, seed: int, runs_dir: str | Path, results
         "recipe": recipe, "data": data,
         "training": {"steps": steps, "wall_seconds": round(wall, 1), "pieces": pieces,
                      "mixed_precision": json.loads((out / "ranks" / "rank-0.json").read_text())["mixed_precision"],
-                     "cpu": torch.cpu.get_capabilities().get("cpu_name"),
+                     "cpu": cpu_name(),
                      "loss_curve": loss_curve(out, steps)},
         "evaluation": None,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import platform
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -26,6 +25,7 @@ from generalist.benchmarks.alternate import measure_alternately, rows_markdown
 from generalist.integrations.cql import CQLSettings, build_agent, load_transitions
 from generalist.integrations.ppo import PPOSettings, build_ppo
 from generalist.io import atomic_write_text
+from generalist.precision import cpu_name
 from generalist.tasks import get_task
 
 
@@ -71,7 +71,7 @@ def run(atari_task: str, ppo_steps: int, cartpole_steps: int, cql_quality: str, 
                                        "cql_quality": cql_quality, "cql_steps": cql_steps, "preset": preset,
                                        "patch_size": patch_size, "repeats": repeats,
                                        "torch_threads": torch.get_num_threads(),
-                                       "machine": platform.processor() or platform.machine()}}
+                                       "machine": cpu_name()}}
 
 
 def markdown(result: dict[str, Any]) -> str:

@@ -17,7 +17,6 @@ import argparse
 import functools
 import importlib.util
 import json
-import platform
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -26,21 +25,18 @@ import torch
 
 from generalist.benchmarks.alternate import measure_alternately, rows_markdown
 from generalist.io import atomic_write_text
+from generalist.precision import cpu_name
 
 IMPLEMENTATIONS = ("stable-baselines3", "sbx")
 
 
 def _sac(implementation: str, task: str, seed: int, learning_starts: int, train_freq: int) -> Any:
-    from generalist.data.behaviour import sac_env
-    from generalist.data.policies import SAC_KWARGS, SAC_NET_ARCH
+    from generalist.data.behaviour import new_sac, sac_env
 
+    algorithm = None
     if implementation == "sbx":
-        from sbx import SAC
-    else:
-        from stable_baselines3 import SAC
-    settings = {**SAC_KWARGS, "train_freq": train_freq, "gradient_steps": train_freq}
-    return SAC("MlpPolicy", sac_env(task, seed), learning_starts=learning_starts, seed=seed, verbose=0,
-               policy_kwargs={"net_arch": SAC_NET_ARCH}, **settings)
+        from sbx import SAC as algorithm
+    return new_sac(sac_env(task, seed), seed, learning_starts, algorithm, train_freq=train_freq, gradient_steps=train_freq)
 
 
 def sac_steps_per_second(implementation: str, task: str, steps: int, warmup: int, train_freq: int,
@@ -63,7 +59,7 @@ def run(task: str, steps: int, warmup: int, train_freqs: Sequence[int], repeats:
     return {"rows": rows, "missing": [i for i in IMPLEMENTATIONS if i not in available],
             "settings": {"task": task, "steps": steps, "warmup": warmup, "train_freqs": list(train_freqs),
                          "repeats": repeats, "torch_threads": torch.get_num_threads(),
-                         "cpu": torch.cpu.get_capabilities().get("cpu_name") or platform.machine()}}
+                         "cpu": cpu_name()}}
 
 
 def markdown(result: dict[str, Any]) -> str:

@@ -129,6 +129,15 @@ def sac_env(task: str | TaskSpec, seed: int) -> gym.Env:
     return Monitor(_SingleKey(make_env(task, seed=seed), "state"))
 
 
+def new_sac(env: gym.Env, seed: int, learning_starts: int, algorithm: type | None = None, **overrides: Any) -> Any:
+    """A SAC learner on `env` with the project's settings (`SAC_NET_ARCH`, `SAC_KWARGS`, which
+    `overrides` replace): SB3's SAC, or `algorithm`, another class with its API (sbx's SAC)."""
+    if algorithm is None:
+        from stable_baselines3 import SAC as algorithm
+    return algorithm("MlpPolicy", env, learning_starts=learning_starts, seed=seed, verbose=0,
+                     policy_kwargs={"net_arch": SAC_NET_ARCH}, **{**SAC_KWARGS, **overrides})
+
+
 class _SACRun:
     """One resumable SAC training run of a task, checkpointed under `<home>/policies/<task>/sac-run/`.
 
@@ -146,15 +155,12 @@ class _SACRun:
 
     def __init__(self, task: TaskSpec, seed: int, buffer_size: int, learning_starts: int, eval_every: int,
                  eval_episodes: int) -> None:
-        from stable_baselines3 import SAC
-
         self.task, self.seed, self.learning_starts = task, seed, learning_starts
         self.eval_every, self.eval_episodes = eval_every, eval_episodes
         self.directory = policy_dir(task) / "sac-run"
         env = sac_env(task, seed)
         self.eval_env = sac_env(task, seed + 1_000_003)
-        self.model = SAC("MlpPolicy", env, learning_starts=learning_starts, seed=seed, verbose=0,
-                         policy_kwargs={"net_arch": SAC_NET_ARCH}, buffer_size=max(buffer_size, 1), **SAC_KWARGS)
+        self.model = new_sac(env, seed, learning_starts, buffer_size=max(buffer_size, 1))
         self.history: list[tuple[int, float]] = []
         self.medium: dict[str, Any] = {}
         self.resumed_at: list[int] = []
