@@ -166,6 +166,7 @@ FIELDS: dict[str, Callable[[Any], str | None]] = {
     "timestep_encoding": checks.one_of(TIMESTEP_ENCODINGS),
     "head_width": checks.optional(checks.integer(1)),
     "task_embedding": checks.boolean,
+    "observation_shortcut": checks.boolean,
     "task_loss_weights": checks.optional(checks.mapping_of(checks.number(0.0))),
 }
 
@@ -254,6 +255,10 @@ class PDiTConfig(PretrainedConfig):
             `window` (position in the window) or `none`.
         head_width: width of the dense-connection FFN before the task heads (default Dd).
         task_embedding: add a learned task embedding to the integration token (beyond the paper).
+        observation_shortcut: beyond the paper: add one linear map of the flattened embedded
+            observation tokens (the path `dt` decides from) to every integration map's output, so
+            the decider also reads the observation directly (a perceiving variant only; the
+            binding probe in docs/babyai.md measures it).
         task_loss_weights: optional `{task name: weight}`; missing tasks weigh 1.
     """
 
@@ -277,6 +282,7 @@ class PDiTConfig(PretrainedConfig):
         timestep_encoding: str = "absolute",
         head_width: int | None = None,
         task_embedding: bool = False,
+        observation_shortcut: bool = False,
         task_loss_weights: dict[str, float] | None = None,
         **kwargs: Any,
     ) -> None:
@@ -301,6 +307,7 @@ class PDiTConfig(PretrainedConfig):
         self.timestep_encoding = timestep_encoding
         self.head_width = head_width or decider_width
         self.task_embedding = task_embedding
+        self.observation_shortcut = observation_shortcut
         self.task_loss_weights = dict(task_loss_weights or {})
         super().__init__(**kwargs)
         self._check()
@@ -346,6 +353,11 @@ class PDiTConfig(PretrainedConfig):
             if width % heads:
                 raise InvalidValueError(f"PDiTConfig.{name}_width={width} is not divisible by "
                                  f"{name}_heads={heads}")
+        record = self.variant_record
+        if self.observation_shortcut and not (record.perceiving_blocks and record.cacheable):
+            raise InvalidValueError(f"PDiTConfig.observation_shortcut=True needs a variant that perceives each "
+                                    f"observation with perceiving blocks (pdit, vanilla, no_dense); "
+                                    f"variant {self.variant!r} does not")
         names = set()
         for task in self.tasks:
             missing = [k for k in _TASK_KEYS if k not in task]

@@ -27,6 +27,10 @@ configuration_pdit.py, and the record is all the model reads of its variant):
 
 (*) In the `obs` layout every deciding slot is refilled at every layer, so without the dense
 connection only the last deciding block reaches the action; the others get no gradient.
+
+Beyond the paper, `observation_shortcut` adds V flat(E(o^k)), one linear map of the flattened
+embedded tokens (the path `dt` decides from), to what every W_l hands the decider; it reads o^k
+alone, so the perceiving variants that take it stay cacheable.
 """
 from __future__ import annotations
 
@@ -316,10 +320,36 @@ class FlatObservationEncoder(nn.Module):
         elif token_spec["modality"] == "state":
             flat = obs["state_tokens"].flatten(-2)
         else:
-            tokens, valid = self.tokens(task, obs)
-            missing = n_observation_tokens(token_spec) - tokens.shape[-2]  # unused mission slots were dropped
-            flat = F.pad(tokens * valid[..., None], (0, 0, 0, missing)).flatten(-2)
+            flat = flatten_tokens(*self.tokens(task, obs), n_observation_tokens(token_spec))
         return self.linear[str(task.index)](flat)
+
+
+def flatten_tokens(tokens: Tensor, valid: Tensor, n_tokens: int) -> Tensor:
+    """Embedded observation tokens [..., n, D] as one vector [..., n_tokens * D]: padded mission
+    words zeroed, and slots the batch trimmed (tokenization.trim_unused_words) or a mixed batch
+    padded put back to the task's `n_tokens`, so a linear map over it sees a fixed layout."""
+    tokens = (tokens * valid[..., None])[..., :n_tokens, :]
+    return F.pad(tokens, (0, 0, 0, n_tokens - tokens.shape[-2])).flatten(-2)
+
+
+class ObservationShortcut(nn.Module):
+    """Beyond the paper (`PDiTConfig.observation_shortcut`): one linear map per task from the
+    flattened embedded observation tokens to Dd, added to what every integration map hands the
+    decider. It gives PDiT's decider the path `dt` and `no_perceiver` decide from, beside the
+    integration token's attention pooling (docs/babyai.md, the binding probe); it reads the
+    observation alone, so perception stays cacheable per timestep."""
+
+    def __init__(self, config: PDiTConfig) -> None:
+        super().__init__()
+        self.linear = nn.ModuleList(nn.Linear(n_observation_tokens(t.token_spec) * config.perceiver_width,
+                                              config.decider_width) for t in config.task_table())
+
+    def forward(self, tasks: list[TaskEntry], sizes: list[int], tokens: Tensor, valid: Tensor) -> Tensor:
+        """[B, K, Dd] from the perceiving tokens [B, K, 1+N, Dp] (e_int first) and their validity,
+        whose rows are `sizes[i]` rows of `tasks[i]` in turn."""
+        return torch.cat([
+            self.linear[task.index](flatten_tokens(t, v, n_observation_tokens(task.token_spec)))
+            for task, t, v in zip(tasks, tokens[:, :, 1:].split(sizes), valid[:, :, 1:].split(sizes))])
 
 
 # --------------------------------------------------------------------------------------------
@@ -420,6 +450,7 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
         self.decider = nn.ModuleList([block(Dd, config.decider_heads) for _ in range(L)]) \
             if variant.deciding_blocks else None
         self.integration_maps = nn.ModuleList([nn.Linear(Dp, Dd) for _ in range(variant.n_integration_maps(L))])
+        self.observation_shortcut = ObservationShortcut(config) if config.observation_shortcut else None
         self.flat_encoder = FlatObservationEncoder(config) if variant.flat_encoder is not None else None
         stacked = variant.sequence == "stacked_window"
         self.window_position = nn.Embedding(config.context_length, Dp) if stacked else None
@@ -567,8 +598,10 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
         return tokens, valid
 
     def _perceive(self, rows: list[TaskRows], attentions: dict | None) -> Tensor:
-        """[B, K, L', D]: each layer's integration token (pdit/no_dense), the last one (vanilla),
-        or the flat embedding (no_perceiver/dt)."""
+        """[B, K, L', Dd]: what enters the decider's observation slots, before the timestep
+        embedding: each layer's integration token through W_l (pdit/no_dense), the last one
+        through W (vanilla), or the flat embedding (no_perceiver/dt). The maps run here, once per
+        observation, so the rollout cache holds their output."""
         if self.flat_encoder is not None:
             return torch.cat([self.flat_encoder(part.task, part.observations) for part in rows]).unsqueeze(2)
         tokens, valid = self._embed(rows)
@@ -586,7 +619,13 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
                 attentions["perceiver"].append(weights)
         if not self.config.variant_record.interleaved:  # vanilla: one W after the whole perceiver
             integration = integration[-1:]
-        return torch.stack(integration, dim=1).view(B, K, len(integration), -1)
+        observation = torch.stack([w(token) for w, token in zip(self.integration_maps, integration)], dim=1)
+        observation = observation.view(B, K, len(integration), -1)
+        if self.observation_shortcut is not None:
+            sizes = [next(iter(part.observations.values())).shape[0] for part in rows]
+            shortcut = self.observation_shortcut([part.task for part in rows], sizes, tokens, valid)
+            observation = observation + shortcut[:, :, None]
+        return observation
 
     # ---- decision ---------------------------------------------------------------------------
 
@@ -645,14 +684,11 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
         causal = torch.ones(K * n_slots, K * n_slots, dtype=torch.bool, device=valid.device).tril()
         mask = attention_mask(valid.repeat_interleave(n_slots, dim=1), causal)
         interleaved = self.config.variant_record.interleaved
-        if self.integration_maps and not interleaved:  # vanilla: one W after the whole perceiver
-            observation = self.integration_maps[0](perception[:, :, -1]) + time
-        elif not self.integration_maps:  # no_perceiver / dt: the flat embedding already is Dd
-            observation = perception[:, :, -1] + time
+        observation = perception[:, :, -1] + time  # vanilla, no_perceiver, dt: one observation input
         y, collected = None, []
         for layer, block in enumerate(self.decider):
             if interleaved:  # refill the observation slots from the same layer's perceiver
-                observation = self.integration_maps[layer](perception[:, :, layer]) + time
+                observation = perception[:, :, layer] + time
             if layer == 0 or interleaved:
                 carried = y0 if layer == 0 or self.config.carry == "reinject" else y.unbind(2)
                 y = torch.stack([observation if s == obs_slot else carried[s] for s in range(n_slots)], dim=2)

@@ -45,7 +45,9 @@ def test_forward_backward_mixed_batch(tokenizer, variant, layout):
     if variant == "no_dense" and layout == "obs":
         # Every slot is refilled at every layer and only the last layer is read, so the first
         # L-1 deciding blocks (and their W_l) cannot influence the action: the maths, documented.
-        assert unused == {"decider.0", "integration_maps.0"}
+        # W_1 runs in perception, stacked with the maps that are read, so its gradient is zero.
+        assert unused == {"decider.0"}
+        assert not model.integration_maps[0].weight.grad.any()
     else:
         assert not unused, f"parameters that get no gradient (would break DDP): {unused}"
 
@@ -129,7 +131,7 @@ def test_perceiver_is_shared_across_timesteps(tokenizer):
     for value in obs.values():
         value[:, 2] = value[:, 0]  # timestep 2 sees the very observation of timestep 0
     perception = model.perceive("babyai/goto-redball", obs)
-    assert perception.shape == (1, K, model.config.n_layers, model.config.perceiver_width)
+    assert perception.shape == (1, K, model.config.n_layers, model.config.decider_width)  # after W_l
     torch.testing.assert_close(perception[:, 2], perception[:, 0])
     n_perceiver = sum(p.numel() for p in model.perceiver.parameters())
     longer = tiny(tokenizer, "pdit", context_length=2 * K)
@@ -217,6 +219,53 @@ def test_each_variant_builds_and_perceives_as_its_record_says(tokenizer, variant
     changed = model.perceive("babyai/goto-redball", others)
     torch.testing.assert_close(changed[:, 0], perception[:, 0])
     torch.testing.assert_close(changed[:, 1], changed[:, 0])
+
+
+def test_observation_shortcut_adds_the_flat_map_to_every_layers_observation_slot(tokenizer, tmp_path):
+    """`observation_shortcut` (beyond the paper): every deciding layer's observation slot gets
+    W_l z_l + V flat(E(o)) + time, with padded and trimmed mission words zeroed in flat(E(o));
+    the rollout's split path, the causality and a save/load round trip hold with it."""
+    from generalist.tokenization import trim_unused_words
+
+    task = "babyai/goto-redball"
+    model = tiny(tokenizer, "pdit", layout="obs", n_layers=3, observation_shortcut=True)
+    sub = task_batch(tokenizer, task, b=2, K=K, trim=False)
+    sub["observations"] = trim_unused_words(sub["observations"])
+    embedded = []
+    model.observation_embedding.register_forward_hook(lambda m, args, out: embedded.append(out))
+    perceived, decided = _capture_inputs(model.perceiver), _capture_inputs(model.decider)
+    full = model({task: sub}, return_loss=False).predictions[task]
+    tokens, valid = embedded[0]
+    words = tokens[:, :, 1:] * valid[:, :, 1:, None]
+    n_tokens = model.config.tasks[model.config.task_index(task)]["tokens"]
+    n_tokens = n_tokens["n_grid_tokens"] + 1 + n_tokens["n_words"]
+    flat = torch.nn.functional.pad(words, (0, 0, 0, n_tokens - words.shape[2])).flatten(-2)
+    shortcut = model.observation_shortcut.linear[model.config.task_index(task)](flat)
+    time = model.timestep_embedding(sub["timesteps"])
+    for layer in range(3):
+        z_l = perceived[layer][1][:, 0].view(2, K, -1)
+        expected = model.integration_maps[layer](z_l) + shortcut + time
+        torch.testing.assert_close(decided[layer][0].view(2, K, -1), expected)
+    perception = model.perceive(task, sub["observations"])
+    split = model.predict_from_perception(task, perception, attention_mask=sub["attention_mask"],
+                                          timesteps=sub["timesteps"])
+    torch.testing.assert_close(split, full)
+    later = clone(sub)
+    direction = later["observations"]["direction"]
+    direction[:, -1] = (direction[:, -1] + 1) % 4  # the last timestep's observation changes
+    changed = model({task: later}, return_loss=False).predictions[task]
+    torch.testing.assert_close(changed[:, :-1], full[:, :-1])
+    assert not torch.allclose(changed[:, -1], full[:, -1])
+    model.save_pretrained(tmp_path / "ckpt")
+    loaded = AutoModel.from_pretrained(tmp_path / "ckpt").eval()
+    assert loaded.config.observation_shortcut
+    assert torch.equal(loaded({task: sub}, return_loss=False).predictions[task], full)
+
+
+@pytest.mark.parametrize("variant", ["dt", "no_perceiver", "no_decider", "gato"])
+def test_observation_shortcut_needs_a_perceiving_variant(tokenizer, variant):
+    with pytest.raises(ValueError, match=f"observation_shortcut.*{variant}"):
+        tiny(tokenizer, variant, observation_shortcut=True)
 
 
 def test_config_refuses_a_per_task_layout(tokenizer):

@@ -27,9 +27,9 @@ def _one_thread():
     torch.set_num_threads(threads)
 
 
-def tiny(tokenizer, variant: str = "pdit"):
+def tiny(tokenizer, variant: str = "pdit", **overrides):
     return build_model(list(DOMAIN_TASKS), preset="tiny", tokenizer=tokenizer, variant=variant,
-                       context_length=K).eval()
+                       context_length=K, **overrides).eval()
 
 
 def play(model, task: str, steps: int, use_caches: tuple[bool, ...], seed: int = 0, precision: str = "fp32"):
@@ -61,16 +61,17 @@ STEPS = {"babyai/goto-redball": 70, "mujoco/hopper": 100, "atari/pong": 200}
 
 # Every variant whose record says `cacheable`, on BabyAI; and each cacheable way of perceiving on
 # every domain: every layer's integration token (pdit), the last one (vanilla), the flat encoders
-# (dt: a linear map, and the Nature CNN on frames).
+# (dt: a linear map, and the Nature CNN on frames); and pdit with the observation shortcut.
 CACHEABLE = [name for name, record in VARIANT_RECORDS.items() if record.cacheable]
-CASES = [("babyai/goto-redball", v) for v in CACHEABLE] + [
-    (t, v) for t in DOMAIN_TASKS for v in ("pdit", "vanilla", "dt")
-    if t != "babyai/goto-redball" and not (t == "atari/pong" and v == "vanilla")]
+CASES = [("babyai/goto-redball", v, {}) for v in CACHEABLE] + [
+    (t, v, {}) for t in DOMAIN_TASKS for v in ("pdit", "vanilla", "dt")
+    if t != "babyai/goto-redball" and not (t == "atari/pong" and v == "vanilla")] + [
+    ("babyai/goto-redball", "pdit", {"observation_shortcut": True})]
 
 
-@pytest.mark.parametrize("task,variant", CASES)
-def test_cached_rollout_acts_like_full_recomputation(tokenizer, task, variant):
-    model = tiny(tokenizer, variant)
+@pytest.mark.parametrize("task,variant,overrides", CASES)
+def test_cached_rollout_acts_like_full_recomputation(tokenizer, task, variant, overrides):
+    model = tiny(tokenizer, variant, **overrides)
     (cached, uncached), ended = play(model, task, STEPS[task], (True, False))
     if task != "atari/pong":
         assert ended >= NUM_ENVS, "the episodes should have ended (the test is about whole episodes)"

@@ -23,3 +23,6 @@ runs:
   pdit-plane-layers6: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane, model.n_layers=6], seeds: [0]}
   dt-plane-layers6: {overrides: [model.variant=dt, tokenizer.grid_mode=plane, model.n_layers=6], seeds: [0]}
   pdit-plane-dropout0: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane, model.dropout=0.0], seeds: [0]}
+  # how the observation reaches the decider: beside the integration tokens, the flat map dt decides
+  # from (model.observation_shortcut, beyond the paper)
+  pdit-plane-shortcut: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane, model.observation_shortcut=true], seeds: [0]}
