@@ -556,7 +556,7 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
         return self.config.variant_record.cacheable
 
     def perceive(self, task: str, observations: dict[str, Tensor]) -> Tensor:
-        """Perception of each observation on its own: [b, K, L', D] (cacheable per timestep)."""
+        """Perception of each observation on its own: [b, K, L', Dd] (cacheable per timestep)."""
         if not self.supports_perception_cache:
             raise ValueError(f"variant {self.config.variant!r} perceives the whole window at once; "
                              "its perception cannot be cached per timestep")

@@ -15,7 +15,7 @@ returns the first observation of the next one, and its reward belongs to the epi
 In that mode every action sent to `step` is really taken, so no step has to be masked out.
 
 The perceiver cache (docs/evaluation.md, "The rollout engine"): in every variant except `no_decider` and `gato`, a
-timestep's perception (the integration tokens of all layers) depends on its own observation only,
+timestep's perception (every layer's integration token through its map W_l) depends on its own observation only,
 so the state keeps the perception of the last K observations, only the newest one is perceived,
 and the decider runs over the window. `use_cache=False` keeps the tokenized observations instead
 and recomputes the whole window through `model.forward`, the only way for the two variants that
@@ -48,7 +48,7 @@ from .tokenization import trim_unused_words
 class RolloutState:
     """The last K steps of N environments, oldest first; every tensor has leading dims [N, K].
 
-    perception: the cached perception [N, K, L', D] (`use_cache`), else None.
+    perception: the cached perception [N, K, L', Dd] (`use_cache`), else None.
     observations: the tokenized observations `{key: [N, K, ...]}` (without the cache), else None.
     actions: the actions taken, int64 [N, K] or float32 [N, K, A].
     returns_to_go / timesteps / mask: the window [N, K] of what each observation was conditioned

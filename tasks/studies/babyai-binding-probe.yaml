@@ -14,8 +14,8 @@ evaluation:
   tasks: [babyai/putnext-local]
   episodes: 100
 runs:
-  pdit-plane: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane], seeds: [0]}
-  dt-plane: {overrides: [model.variant=dt, tokenizer.grid_mode=plane], seeds: [0]}
+  pdit-plane: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane], seeds: [0, 1]}
+  dt-plane: {overrides: [model.variant=dt, tokenizer.grid_mode=plane], seeds: [0, 1]}
   pdit-onehot: {overrides: [model.variant=pdit, tokenizer.grid_mode=onehot], seeds: [0]}
   dt-onehot: {overrides: [model.variant=dt, tokenizer.grid_mode=onehot], seeds: [0]}
   # the paper's tokenization (one token per cell), and the depth the paper's preset has (6 layers)
@@ -25,4 +25,4 @@ runs:
   pdit-plane-dropout0: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane, model.dropout=0.0], seeds: [0]}
   # how the observation reaches the decider: beside the integration tokens, the flat map dt decides
   # from (model.observation_shortcut, beyond the paper)
-  pdit-plane-shortcut: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane, model.observation_shortcut=true], seeds: [0]}
+  pdit-plane-shortcut: {overrides: [model.variant=pdit, tokenizer.grid_mode=plane, model.observation_shortcut=true], seeds: [0, 1]}

@@ -18,3 +18,6 @@ runs:
   dt-8000-steps: {overrides: [model.variant=dt, training.steps=8000], seeds: [0, 1]}
   # the width lever on the larger data: the perceiver as wide as the decider (the paper's 128)
   pdit-8000-steps-perceiver128: {overrides: [model.variant=pdit, training.steps=8000, model.perceiver_width=128, model.perceiver_heads=4], seeds: [0]}
+  # how the observation reaches the decider (the binding probe's lever): beside the integration
+  # tokens, the flat map dt decides from (model.observation_shortcut, beyond the paper)
+  pdit-8000-steps-shortcut: {overrides: [model.variant=pdit, training.steps=8000, model.observation_shortcut=true], seeds: [0, 1]}
