@@ -84,13 +84,20 @@ def mean_interval(values: Sequence[float], low: float | None = None, high: float
 class DataSpec:
     """One dataset every run trains on: collected once, with this seed, then only checked. Its
     size is a number of episodes (BabyAI's bot data) or of steps (MuJoCo and Atari rollouts, whole
-    episodes until the count is reached), exactly one of the two."""
+    episodes until the count is reached), exactly one of the two.
+
+    A `medium-replay` buffer's size is an outcome, not a request: the SAC run stops at its first
+    evaluation at the medium target. Its `steps` is where that run stopped, and `train_steps` /
+    `eval_every` are the run's budget and evaluation interval, which a fresh collection needs to
+    stop at the same point (docs/data.md gives each body's)."""
 
     task: str
     quality: str
     episodes: int | None = None
     steps: int | None = None
     seed: int = 0
+    train_steps: int | None = None
+    eval_every: int | None = None
 
     def size(self) -> str:
         return f"{self.episodes} episodes" if self.episodes is not None else f"{self.steps} steps"
@@ -111,8 +118,15 @@ def _data_spec(raw: dict[str, Any], where: str) -> DataSpec:
     if len(sized) != 1:
         raise InvalidValueError(f"{where} data {task}: give exactly one of 'episodes' and 'steps', got {sized or 'neither'}")
     size = _require(raw, sized[0], int, f"{where} data {task}")
-    return DataSpec(task=task, quality=_require(raw, "quality", str, f"{where} data {task}"),
-                    seed=int(raw.get("seed", 0)), **{sized[0]: size})
+    quality = _require(raw, "quality", str, f"{where} data {task}")
+    training = {key: _require(raw, key, int, f"{where} data {task}") for key in ("train_steps", "eval_every") if key in raw}
+    if quality == "medium-replay":
+        if sized != ["steps"] or "train_steps" not in training:
+            raise InvalidValueError(f"{where} data {task} medium-replay: give 'steps' (where the SAC run reached "
+                                    "medium) and 'train_steps' (its budget; 'eval_every' too if not the default)")
+    elif training:
+        raise InvalidValueError(f"{where} data {task} {quality}: {sorted(training)} only size a medium-replay buffer")
+    return DataSpec(task=task, quality=quality, seed=int(raw.get("seed", 0)), **{sized[0]: size}, **training)
 
 
 @dataclass(frozen=True)
@@ -218,7 +232,11 @@ def ensure_data(study: Study) -> dict[str, dict[str, Any]]:
     for spec in study.data:
         if not (dataset_dir(spec.task, spec.quality) / "data_card.json").is_file():
             logger.info("collecting %s %s: %s, seed %d", spec.task, spec.quality, spec.size(), spec.seed)
-            collect(spec.task, spec.quality, episodes=spec.episodes, steps=spec.steps, seed=spec.seed)
+            if spec.quality == "medium-replay":  # trains SAC to the medium point (about an hour per body here)
+                training = {"eval_every": spec.eval_every} if spec.eval_every else {}
+                collect(spec.task, spec.quality, seed=spec.seed, train_steps=spec.train_steps, **training)
+            else:
+                collect(spec.task, spec.quality, episodes=spec.episodes, steps=spec.steps, seed=spec.seed)
         card = load_card(spec.task, spec.quality)
         if not spec.matches(card):
             raise InvalidValueError(

@@ -87,6 +87,21 @@ def test_a_dataset_is_sized_by_episodes_or_by_steps_never_both(tmp_path) -> None
     assert not by_steps.matches({**card, "sizes": {"unit": "episodes", "requested": 1000}})
 
 
+def test_a_medium_replay_buffer_is_named_by_where_its_sac_run_stopped_and_its_budget(tmp_path) -> None:
+    """The buffer's size is the SAC run's outcome: a study names the step it stopped at and the
+    budget that makes a fresh collection stop there; the budget belongs to no other quality."""
+    replay = {"task": "mujoco/walker2d", "quality": "medium-replay", "steps": 180000, "seed": 0}
+    with pytest.raises(InvalidValueError, match="medium-replay: give 'steps' .* and 'train_steps'"):
+        studies.load_study(_write_study(tmp_path, data=[replay]))
+    spec = studies.load_study(_write_study(tmp_path, data=[{**replay, "train_steps": 300000,
+                                                            "eval_every": 2000}])).data[0]
+    assert (spec.steps, spec.train_steps, spec.eval_every) == (180000, 300000, 2000)
+    assert spec.matches({"seed": 0, "sizes": {"unit": "steps", "requested": 180000}})
+    medium = {"task": "mujoco/walker2d", "quality": "medium", "steps": 1000, "train_steps": 300000}
+    with pytest.raises(InvalidValueError, match=r"\['train_steps'\] only size a medium-replay buffer"):
+        studies.load_study(_write_study(tmp_path, data=[medium]))
+
+
 @pytest.mark.slow
 def test_a_study_trains_evaluates_records_and_renders(tmp_path, home) -> None:
     study = studies.load_study(_write_study(tmp_path))

@@ -16,7 +16,7 @@ data:
   - {task: mujoco/hopper, quality: medium, steps: 200000, seed: 0}
   - {task: mujoco/halfcheetah, quality: medium, steps: 200000, seed: 0}
   - {task: mujoco/walker2d, quality: medium, steps: 200000, seed: 0}
-  - {task: mujoco/walker2d, quality: medium-replay, steps: 180000, seed: 0}
+  - {task: mujoco/walker2d, quality: medium-replay, steps: 180000, train_steps: 300000, eval_every: 2000, seed: 0}
   - {task: atari/pong, quality: expert, steps: 120000, seed: 0}
   - {task: atari/breakout, quality: expert, steps: 120000, seed: 0}
 evaluation:

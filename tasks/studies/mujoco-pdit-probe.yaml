@@ -11,7 +11,7 @@ data:
   - {task: mujoco/hopper, quality: medium, steps: 200000, seed: 0}
   - {task: mujoco/halfcheetah, quality: medium, steps: 200000, seed: 0}
   - {task: mujoco/walker2d, quality: medium, steps: 200000, seed: 0}
-  - {task: mujoco/walker2d, quality: medium-replay, steps: 180000, seed: 0}
+  - {task: mujoco/walker2d, quality: medium-replay, steps: 180000, train_steps: 300000, eval_every: 2000, seed: 0}
 evaluation:
   tasks: [mujoco/hopper, mujoco/halfcheetah, mujoco/walker2d]
   episodes: 20

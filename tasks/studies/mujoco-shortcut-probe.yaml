@@ -1,0 +1,18 @@
+name: mujoco-shortcut-probe
+description: >
+  The BabyAI binding probe's lever on MuJoCo (docs/babyai.md, docs/generalist.md): Hopper alone,
+  the MuJoCo probe's recipe and data (the same collection, checked by its shard digests), `pdit`
+  with `model.observation_shortcut=true` (beyond the paper: the flat map `dt` decides from, added
+  to every integration map's output), per-entry tokens; to be read beside the MuJoCo probe's
+  `pdit` and `dt` rows. The harness, 20 episodes on the cards' seeds, first target, greedy, last
+  checkpoint.
+recipe: generalist
+overrides: ["mixture={mujoco/hopper: 1.0}", training.steps=1000]
+data:
+  - {task: mujoco/hopper, quality: medium, steps: 200000, seed: 0}
+evaluation:
+  tasks: [mujoco/hopper]
+  episodes: 20
+table: {kind: scores}
+runs:
+  pdit-shortcut: {overrides: [model.observation_shortcut=true], seeds: [0, 1]}
