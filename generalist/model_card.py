@@ -38,7 +38,9 @@ def render_model_card(config: PDiTConfig, results: dict[str, dict[str, Any]] | N
     lines = ["---", yaml.safe_dump(meta, sort_keys=False).strip(), "---", "", f"# {name}", "",
              f"A `{config.variant}` model (generalist's PDiT implementation, Mao et al., AAMAS 2024): "
              f"L={config.n_layers} blocks, perceiver width {config.perceiver_width}, decider width "
-             f"{config.decider_width}, context K={config.context_length}, layout `{config.layout}`.", "",
+             f"{config.decider_width}, context K={config.context_length}, layout `{config.layout}`"
+             + (", with the observation shortcut (beyond the paper: `observation_shortcut`, docs/architecture.md)"
+                if config.observation_shortcut else "") + ".", "",
              "| task | domain | modality | action space | return scale |", "|---|---|---|---|---|"]
     for task in config.task_table():
         space = f"discrete({task.action.n})" if task.discrete else f"box({task.action.dim})"

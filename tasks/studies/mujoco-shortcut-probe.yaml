@@ -1,11 +1,11 @@
 name: mujoco-shortcut-probe
 description: >
   The BabyAI binding probe's lever on MuJoCo (docs/babyai.md, docs/generalist.md): Hopper alone,
-  the MuJoCo probe's recipe and data (the same collection, checked by its shard digests), `pdit`
-  with `model.observation_shortcut=true` (beyond the paper: the flat map `dt` decides from, added
-  to every integration map's output), per-entry tokens; to be read beside the MuJoCo probe's
-  `pdit` and `dt` rows. The harness, 20 episodes on the cards' seeds, first target, greedy, last
-  checkpoint.
+  the MuJoCo probe's recipe and data size, `pdit` with `model.observation_shortcut=true` (beyond
+  the paper: the flat map `dt` decides from, added to every integration map's output) beside
+  `pdit` and `dt`, per-entry tokens. Its own baselines, since its collection (today's shipped
+  policy, fp32 here) is not the MuJoCo probe's. The harness, 20 episodes on the cards' seeds, first
+  target, greedy, last checkpoint.
 recipe: generalist
 overrides: ["mixture={mujoco/hopper: 1.0}", training.steps=1000]
 data:
@@ -15,4 +15,6 @@ evaluation:
   episodes: 20
 table: {kind: scores}
 runs:
+  pdit: {overrides: [], seeds: [0, 1]}
+  dt: {overrides: [model.variant=dt], seeds: [0, 1]}
   pdit-shortcut: {overrides: [model.observation_shortcut=true], seeds: [0, 1]}
