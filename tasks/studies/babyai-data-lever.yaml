@@ -14,7 +14,7 @@ evaluation:
   tasks: [babyai/goto-redball, babyai/goto-local, babyai/pickup-loc, babyai/putnext-local]
   episodes: 100
 runs:
-  pdit-8000-steps: {overrides: [model.variant=pdit, training.steps=8000], seeds: [0]}
+  pdit-8000-steps: {overrides: [model.variant=pdit, training.steps=8000], seeds: [0, 1]}
   dt-8000-steps: {overrides: [model.variant=dt, training.steps=8000], seeds: [0, 1]}
   # the width lever on the larger data: the perceiver as wide as the decider (the paper's 128)
   pdit-8000-steps-perceiver128: {overrides: [model.variant=pdit, training.steps=8000, model.perceiver_width=128, model.perceiver_heads=4], seeds: [0]}
