@@ -4,8 +4,9 @@ description: >
   lever's 12000 bot episodes, `pdit` against `dt` for 3000 steps, with the grid's channel planes
   mapped linearly from their raw ids (`plane`, the table's tokenization) or one-hot per cell
   (`onehot`: every (cell, id) pair its own embedding, summed over the view), then the paper's one
-  token per cell, six layers and dropout 0; success over 100 evaluation episodes. Its dataset shares its name with the table's, so run it in the data lever's
-  GENERALIST_HOME.
+  token per cell, six layers and dropout 0, then the observation shortcut (the flat map dt decides
+  from, beside the integration tokens; beyond the paper); success over 100 evaluation episodes.
+  Its dataset shares its name with the table's, so run it in the data lever's GENERALIST_HOME.
 recipe: babyai-putnext-probe
 overrides: [optimizer.lr=1.0e-3, training.steps=3000, checkpoint.every=1000]
 data:
