@@ -33,7 +33,7 @@ SHORTCUT = spec_dir("pretrained") / "babyai-pdit-shortcut-small"
 
 
 def test_the_shortcut_babyai_release_loads_with_its_shortcut_and_plays_as_its_card_says() -> None:
-    """The best `pdit` BabyAI run, with the observation shortcut (beyond the paper): its config
+    """The best `pdit` BabyAI run on PutNextLocal, with the observation shortcut (beyond the paper): its config
     keeps the switch, and its card's first 20 GoToRedBall episodes stay far above the random
     policy's success (0.17 on this level); the card itself has 0.93 over 100."""
     model = AutoModel.from_pretrained(SHORTCUT).eval()
