@@ -389,15 +389,18 @@ def success_cell(rows: Sequence[dict[str, Any]], task: str) -> str:
     return f"{mean:.3f} [{low:.2f}, {high:.2f}]"
 
 
-def return_cell(rows: Sequence[dict[str, Any]], task: str) -> str:
-    values = [r["evaluation"]["tasks"][task]["mean_return"] for r in rows if task in r["evaluation"]["tasks"]]
+def _mean_cell(values: Sequence[float]) -> str:
+    """The mean over seeds to three decimals; empty where no seed has the value."""
     return f"{sum(values) / len(values):.3f}" if values else ""
+
+
+def return_cell(rows: Sequence[dict[str, Any]], task: str) -> str:
+    return _mean_cell([r["evaluation"]["tasks"][task]["mean_return"] for r in rows if task in r["evaluation"]["tasks"]])
 
 
 def final_loss_cell(rows: Sequence[dict[str, Any]]) -> str:
     """The mean over seeds of the last loss-curve point (the logged losses of the run's last sixth)."""
-    values = [r["training"]["loss_curve"][-1][1] for r in rows if r["training"].get("loss_curve")]
-    return f"{sum(values) / len(values):.3f}" if values else ""
+    return _mean_cell([r["training"]["loss_curve"][-1][1] for r in rows if r["training"].get("loss_curve")])
 
 
 def _minutes(rows: Sequence[dict[str, Any]]) -> str:
