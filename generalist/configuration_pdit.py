@@ -167,6 +167,7 @@ FIELDS: dict[str, Callable[[Any], str | None]] = {
     "head_width": checks.optional(checks.integer(1)),
     "task_embedding": checks.boolean,
     "observation_shortcut": checks.boolean,
+    "observation_shortcut_gate": checks.boolean,
     "task_loss_weights": checks.optional(checks.mapping_of(checks.number(0.0))),
 }
 
@@ -259,6 +260,9 @@ class PDiTConfig(PretrainedConfig):
             observation tokens (the path `dt` decides from) to every integration map's output, so
             the decider also reads the observation directly (a perceiving variant only; the
             binding probe in docs/babyai.md measures it).
+        observation_shortcut_gate: beyond the paper: scale the shortcut by tanh(g_l), one learnt
+            g_l per deciding layer starting at 0, so the perceiver's path trains first and the
+            flat map joins where it helps (needs `observation_shortcut`).
         task_loss_weights: optional `{task name: weight}`; missing tasks weigh 1.
     """
 
@@ -283,6 +287,7 @@ class PDiTConfig(PretrainedConfig):
         head_width: int | None = None,
         task_embedding: bool = False,
         observation_shortcut: bool = False,
+        observation_shortcut_gate: bool = False,
         task_loss_weights: dict[str, float] | None = None,
         **kwargs: Any,
     ) -> None:
@@ -308,6 +313,7 @@ class PDiTConfig(PretrainedConfig):
         self.head_width = head_width or decider_width
         self.task_embedding = task_embedding
         self.observation_shortcut = observation_shortcut
+        self.observation_shortcut_gate = observation_shortcut_gate
         self.task_loss_weights = dict(task_loss_weights or {})
         super().__init__(**kwargs)
         self._check()
@@ -358,6 +364,9 @@ class PDiTConfig(PretrainedConfig):
             raise InvalidValueError(f"PDiTConfig.observation_shortcut=True needs a variant that perceives each "
                                     f"observation with perceiving blocks (pdit, vanilla, no_dense); "
                                     f"variant {self.variant!r} does not")
+        if self.observation_shortcut_gate and not self.observation_shortcut:
+            raise InvalidValueError("PDiTConfig.observation_shortcut_gate=True gates the observation shortcut, "
+                                    "so it needs observation_shortcut=True")
         names = set()
         for task in self.tasks:
             missing = [k for k in _TASK_KEYS if k not in task]

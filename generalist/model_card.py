@@ -40,7 +40,9 @@ def render_model_card(config: PDiTConfig, results: dict[str, dict[str, Any]] | N
              f"L={config.n_layers} blocks, perceiver width {config.perceiver_width}, decider width "
              f"{config.decider_width}, context K={config.context_length}, layout `{config.layout}`"
              + (", with the observation shortcut (beyond the paper: `observation_shortcut`, docs/architecture.md)"
-                if config.observation_shortcut else "") + ".", "",
+                if config.observation_shortcut else "")
+             + (", gated per deciding layer (`observation_shortcut_gate`)" if config.observation_shortcut_gate else "")
+             + ".", "",
              "| task | domain | modality | action space | return scale |", "|---|---|---|---|---|"]
     for task in config.task_table():
         space = f"discrete({task.action.n})" if task.discrete else f"box({task.action.dim})"

@@ -30,7 +30,8 @@ connection only the last deciding block reaches the action; the others get no gr
 
 Beyond the paper, `observation_shortcut` adds V flat(E(o^k)), one linear map of the flattened
 embedded tokens (the path `dt` decides from), to what every W_l hands the decider; it reads o^k
-alone, so the perceiving variants that take it stay cacheable.
+alone, so the perceiving variants that take it stay cacheable. `observation_shortcut_gate` scales
+it by tanh(g_l), one learnt g_l per deciding layer starting at 0.
 """
 from __future__ import annotations
 
@@ -337,19 +338,27 @@ class ObservationShortcut(nn.Module):
     flattened embedded observation tokens to Dd, added to what every integration map hands the
     decider. It gives PDiT's decider the path `dt` and `no_perceiver` decide from, beside the
     integration token's attention pooling (docs/babyai.md, the binding probe); it reads the
-    observation alone, so perception stays cacheable per timestep."""
+    observation alone, so perception stays cacheable per timestep.
+
+    With `observation_shortcut_gate`, deciding layer l gets tanh(g_l) times the map, g_l learnt
+    and 0 at the start (Flamingo's gated cross-attention): the map gets no gradient until a gate
+    opens, so the perceiver's path trains first and the flat map joins only where it lowers the
+    loss."""
 
     def __init__(self, config: PDiTConfig) -> None:
         super().__init__()
         self.linear = nn.ModuleList(nn.Linear(n_observation_tokens(t.token_spec) * config.perceiver_width,
                                               config.decider_width) for t in config.task_table())
+        n_layers = config.variant_record.n_integration_maps(config.n_layers)
+        self.gate = nn.Parameter(torch.zeros(n_layers)) if config.observation_shortcut_gate else None
 
     def forward(self, tasks: list[TaskEntry], sizes: list[int], tokens: Tensor, valid: Tensor) -> Tensor:
-        """[B, K, Dd] from the perceiving tokens [B, K, 1+N, Dp] (e_int first) and their validity,
-        whose rows are `sizes[i]` rows of `tasks[i]` in turn."""
-        return torch.cat([
+        """[B, K, L' or 1, Dd] from the perceiving tokens [B, K, 1+N, Dp] (e_int first) and their
+        validity, whose rows are `sizes[i]` rows of `tasks[i]` in turn."""
+        shortcut = torch.cat([
             self.linear[task.index](flatten_tokens(t, v, n_observation_tokens(task.token_spec)))
-            for task, t, v in zip(tasks, tokens[:, :, 1:].split(sizes), valid[:, :, 1:].split(sizes))])
+            for task, t, v in zip(tasks, tokens[:, :, 1:].split(sizes), valid[:, :, 1:].split(sizes))])[:, :, None]
+        return shortcut if self.gate is None else shortcut * torch.tanh(self.gate)[:, None]
 
 
 # --------------------------------------------------------------------------------------------
@@ -427,6 +436,8 @@ class PDiTPreTrainedModel(PreTrainedModel):
                 nn.init.normal_(module.integration, std=0.02)
             for position in module.positions.values():
                 nn.init.normal_(position, std=0.02)
+        elif isinstance(module, ObservationShortcut) and module.gate is not None:
+            nn.init.zeros_(module.gate)
 
 
 class PDiTForMultiTask(PDiTPreTrainedModel):
@@ -624,7 +635,7 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
         if self.observation_shortcut is not None:
             sizes = [next(iter(part.observations.values())).shape[0] for part in rows]
             shortcut = self.observation_shortcut([part.task for part in rows], sizes, tokens, valid)
-            observation = observation + shortcut[:, :, None]
+            observation = observation + shortcut
         return observation
 
     # ---- decision ---------------------------------------------------------------------------

@@ -221,14 +221,22 @@ def test_each_variant_builds_and_perceives_as_its_record_says(tokenizer, variant
     torch.testing.assert_close(changed[:, 1], changed[:, 0])
 
 
-def test_observation_shortcut_adds_the_flat_map_to_every_layers_observation_slot(tokenizer, tmp_path):
+@pytest.mark.parametrize("gated", [False, True])
+def test_observation_shortcut_adds_the_flat_map_to_every_layers_observation_slot(tokenizer, tmp_path, gated):
     """`observation_shortcut` (beyond the paper): every deciding layer's observation slot gets
-    W_l z_l + V flat(E(o)) + time, with padded and trimmed mission words zeroed in flat(E(o));
-    the rollout's split path, the causality and a save/load round trip hold with it."""
+    W_l z_l + V flat(E(o)) + time (with the gate, W_l z_l + tanh(g_l) V flat(E(o)) + time), with
+    padded and trimmed mission words zeroed in flat(E(o)); the rollout's split path, the
+    causality and a save/load round trip hold with it."""
     from generalist.tokenization import trim_unused_words
 
     task = "babyai/goto-redball"
-    model = tiny(tokenizer, "pdit", layout="obs", n_layers=3, observation_shortcut=True)
+    model = tiny(tokenizer, "pdit", layout="obs", n_layers=3, observation_shortcut=True,
+                 observation_shortcut_gate=gated)
+    gates = torch.ones(3)
+    if gated:
+        with torch.no_grad():
+            model.observation_shortcut.gate.copy_(torch.tensor([0.3, -0.5, 1.2]))
+        gates = torch.tanh(model.observation_shortcut.gate.detach())
     sub = task_batch(tokenizer, task, b=2, K=K, trim=False)
     sub["observations"] = trim_unused_words(sub["observations"])
     embedded = []
@@ -244,7 +252,7 @@ def test_observation_shortcut_adds_the_flat_map_to_every_layers_observation_slot
     time = model.timestep_embedding(sub["timesteps"])
     for layer in range(3):
         z_l = perceived[layer][1][:, 0].view(2, K, -1)
-        expected = model.integration_maps[layer](z_l) + shortcut + time
+        expected = model.integration_maps[layer](z_l) + gates[layer] * shortcut + time
         torch.testing.assert_close(decided[layer][0].view(2, K, -1), expected)
     perception = model.perceive(task, sub["observations"])
     split = model.predict_from_perception(task, perception, attention_mask=sub["attention_mask"],
@@ -258,14 +266,37 @@ def test_observation_shortcut_adds_the_flat_map_to_every_layers_observation_slot
     assert not torch.allclose(changed[:, -1], full[:, -1])
     model.save_pretrained(tmp_path / "ckpt")
     loaded = AutoModel.from_pretrained(tmp_path / "ckpt").eval()
-    assert loaded.config.observation_shortcut
+    assert loaded.config.observation_shortcut and loaded.config.observation_shortcut_gate == gated
     assert torch.equal(loaded({task: sub}, return_loss=False).predictions[task], full)
+
+
+def test_observation_shortcut_gate_starts_closed_and_opens_by_its_own_gradient(tokenizer):
+    """At initialisation the gated shortcut adds nothing and its map gets no gradient (the
+    perceiver's path trains first); the gates themselves get one, so they can open."""
+    task = "babyai/goto-redball"
+    gated = tiny(tokenizer, "pdit", observation_shortcut=True, observation_shortcut_gate=True)
+    plain = tiny(tokenizer, "pdit")
+    plain.load_state_dict({k: v for k, v in gated.state_dict().items() if "observation_shortcut" not in k})
+    sub = task_batch(tokenizer, task, b=2, K=K)
+    torch.testing.assert_close(gated({task: sub}, return_loss=False).predictions[task],
+                               plain({task: sub}, return_loss=False).predictions[task])
+    n_layers = gated.config.n_layers
+    assert torch.equal(gated.observation_shortcut.gate, torch.zeros(n_layers))
+    gated({task: sub}).loss.backward()
+    shortcut = gated.observation_shortcut
+    assert torch.count_nonzero(shortcut.linear[gated.config.task_index(task)].weight.grad) == 0
+    assert torch.count_nonzero(shortcut.gate.grad) == n_layers
 
 
 @pytest.mark.parametrize("variant", ["dt", "no_perceiver", "no_decider", "gato"])
 def test_observation_shortcut_needs_a_perceiving_variant(tokenizer, variant):
     with pytest.raises(ValueError, match=f"observation_shortcut.*{variant}"):
         tiny(tokenizer, variant, observation_shortcut=True)
+
+
+def test_observation_shortcut_gate_needs_the_shortcut(tokenizer):
+    with pytest.raises(ValueError, match="observation_shortcut_gate=True.*needs observation_shortcut=True"):
+        tiny(tokenizer, "pdit", observation_shortcut_gate=True)
 
 
 def test_config_refuses_a_per_task_layout(tokenizer):
