@@ -68,3 +68,29 @@ def test_the_generalist_release_plays_hopper_as_its_card_says() -> None:
     model = AutoModel.from_pretrained(GENERALIST).eval()
     summary = evaluate_task("mujoco/hopper", model, episodes=4, num_envs=4)["summary"]
     assert summary["mean_return"] >= 300, summary
+
+
+def test_pickup_counts_replay_the_harness_episodes_and_classify_every_pickup() -> None:
+    """`generalist.evaluation.pickups` plays the harness's episodes: the same successes as
+    `evaluate_task` on the same seeds; every pickup the release makes is classified, and the
+    mission's object is picked up in every successful PickupLoc episode."""
+    from generalist.evaluation.pickups import count_pickups
+
+    model = AutoModel.from_pretrained(BABYAI).eval()
+    counts = count_pickups(model, "babyai/pickup-loc", episodes=8)
+    harness = evaluate_task("babyai/pickup-loc", model, episodes=8, num_envs=1)["episodes"]
+    assert counts["episodes"] == sum(counts["ends"].values()) == 8
+    assert counts["successes"] == counts["ends"].get("success", 0) == sum(r["success"] for r in harness)
+    assert set(counts["ends"]) <= {"success", "failure, free", "failure, holding"}
+    kinds = {"mission object", "other object", "nothing to pick up"}
+    assert all(held in ("free", "holding") and kind in kinds
+               for held, kind in (key.split("/") for key in counts["pickups"]))
+    assert counts["pickups"].get("free/mission object", 0) >= counts["successes"] > 0
+
+
+@pytest.mark.parametrize("task", ["babyai/goto-local", "mujoco/hopper"])
+def test_pickup_counts_refuse_a_task_without_pickups(task) -> None:
+    from generalist.evaluation.pickups import count_pickups
+
+    with pytest.raises(ValueError, match=task):
+        count_pickups(AutoModel.from_pretrained(BABYAI).eval(), task, episodes=1)

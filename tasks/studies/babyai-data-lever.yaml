@@ -23,6 +23,7 @@ runs:
   pdit-8000-steps-shortcut: {overrides: [model.variant=pdit, training.steps=8000, model.observation_shortcut=true], seeds: [0, 1]}
   # the steps lever on the larger data: twice the steps (the losses still fall at 8000)
   pdit-16000-steps: {overrides: [model.variant=pdit, training.steps=16000], seeds: [0]}
+  dt-16000-steps: {overrides: [model.variant=dt, training.steps=16000], seeds: [0]}
   # the shortcut scaled by tanh(g_l), one learnt gate per deciding layer starting at 0 (beyond the
   # paper): the perceiver's path trains first, the flat map joins where it lowers the loss
   pdit-8000-steps-shortcut-gate: {overrides: [model.variant=pdit, training.steps=8000, model.observation_shortcut=true, model.observation_shortcut_gate=true], seeds: [0]}
