@@ -208,11 +208,15 @@ class ObservationEmbedding(nn.Module):
                 self.cell_object = nn.Embedding(grid["n_object"], width)
                 self.cell_color = nn.Embedding(grid["n_color"], width)
                 self.cell_state = nn.Embedding(grid["n_state"], width)
-            elif grid["grid_mode"] == "onehot":
-                # One row per (channel, cell, id): a channel's token is the linear map of its
-                # plane one-hot encoded, so an id is a category, not a magnitude.
+            elif grid["grid_mode"] in ("onehot", "joint"):
+                # onehot: one row per (channel, cell, id), a channel's token the linear map of its
+                # plane one-hot encoded, so an id is a category, not a magnitude. joint: one row
+                # per (cell, object, colour, state), the view's one token the sum over its cells,
+                # so a cell's type and colour are bound before anything pools them.
                 # (Plain ints, not a buffer: from_pretrained builds modules on the meta device.)
                 sizes, n_cells = (grid["n_object"], grid["n_color"], grid["n_state"]), grid["plane_dim"]
+                if grid["grid_mode"] == "joint":
+                    sizes = (math.prod(sizes),)
                 self.cell_value_offsets = [[n_cells * sum(sizes[:c]) + cell * size for cell in range(n_cells)]
                                            for c, size in enumerate(sizes)]
                 self.cell_values = nn.Embedding(n_cells * sum(sizes), width)
@@ -236,9 +240,13 @@ class ObservationEmbedding(nn.Module):
         if token_spec["grid_mode"] == "cell":
             cells = obs["cells"]
             grid = self.cell_object(cells[..., 0]) + self.cell_color(cells[..., 1]) + self.cell_state(cells[..., 2])
-        elif token_spec["grid_mode"] == "onehot":
+        elif token_spec["grid_mode"] in ("onehot", "joint"):
             cells = obs["cells"]
-            rows = cells.transpose(-1, -2) + torch.tensor(self.cell_value_offsets, device=cells.device)  # [..., 3, 49]
+            if token_spec["grid_mode"] == "joint":  # one id per cell for its (object, colour, state)
+                n_color, n_state = token_spec["n_color"], token_spec["n_state"]
+                cells = ((cells[..., 0] * n_color + cells[..., 1]) * n_state + cells[..., 2])[..., None]
+            offsets = torch.tensor(self.cell_value_offsets, device=cells.device)
+            rows = cells.transpose(-1, -2) + offsets  # [..., channels, 49]
             bags = F.embedding_bag(rows.reshape(-1, rows.shape[-1]), self.cell_values.weight, mode="sum")
             grid = bags.view(rows.shape[:-1] + (-1,))
         else:

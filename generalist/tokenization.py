@@ -8,9 +8,10 @@ The output contract (keys, dtypes, shapes) is docs/architecture.md's "Tokenizer 
   training data's per-entry mean and std, grouped `e = entries_per_patch` entries per token, the
   last group zero-padded. Std is floored at 1e-6 so a constant entry maps to 0 instead of inf/nan.
 - grid (BabyAI): `cells` int64 `[..., 49, 3]` (object, colour, state ids; cell i*7+j is the
-  view's `image[i, j]`, which minigrid indexes [x, y]), in cell mode one token per cell and in
+  view's `image[i, j]`, which minigrid indexes [x, y]), in cell mode one token per cell, in
   onehot mode one token per channel (the model embeds every (cell, id) pair and sums over the
-  view), or, in plane mode, `planes` float32 `[..., 3, 49]` (each channel of the view one token,
+  view) and in joint mode one token for the view (the model embeds every (cell, object, colour,
+  state) and sums over the view), or, in plane mode, `planes` float32 `[..., 3, 49]` (each channel of the view one token,
   holding raw ids, the released code's choice); `direction` int64 `[...]`; `mission` int64
   `[..., M]` word ids (0 = PAD, 1 = UNK); `mission_mask` bool `[..., M]`, True on words.
 
@@ -51,9 +52,12 @@ CONFIG_NAME = "tokenizer_config.json"
 PAD_ID, UNK_ID = 0, 1
 PAD_TOKEN, UNK_TOKEN = "<pad>", "<unk>"
 PATCH_SIZES = (6, 12, 42)  # the paper's search; all divide 84
-GRID_MODES = ("cell", "plane", "onehot")
-#: The grid modes that perceive one token per channel plane (object, colour, state) of the view.
-CHANNEL_MODES = ("plane", "onehot")
+GRID_MODES = ("cell", "plane", "onehot", "joint")
+#: The grid modes whose view tokens are not cells, with their tokens' names: one per channel plane
+#: (object, colour, state), or one for the whole view; `cell` mode has one token per view cell.
+POOLED_GRID_TOKENS = {"plane": ("object plane", "colour plane", "state plane"),
+                      "onehot": ("object plane", "colour plane", "state plane"),
+                      "joint": ("view",)}
 STD_FLOOR = 1e-6
 N_DIRECTIONS = 4
 FRAME_SIZE = 84
@@ -114,7 +118,9 @@ class UnifiedTokenizer:
         patch_size: Atari patch side P, one of 6, 12, 42.
         entries_per_patch: MuJoCo state entries per token (1 = the paper's one token per entry).
         grid_mode: "cell" (one token per view cell), "plane" (one token per channel plane, its raw
-            ids mapped linearly) or "onehot" (one token per channel plane, its cells one-hot).
+            ids mapped linearly), "onehot" (one token per channel plane, its cells one-hot) or
+            "joint" (one token for the view, each cell's (object, colour, state) one-hot, so a
+            cell's type and colour are bound before anything pools them).
         max_mission_words: BabyAI mission length M after padding; a longer mission is an error.
         vocabulary: BabyAI words by id, starting with "<pad>", "<unk>"; default tokenizers/babyai_vocab.json.
         normalization: `{task: {"mean": [...], "std": [...]}}` for state tasks (e.g. from `to_dict`).
@@ -175,7 +181,7 @@ class UnifiedTokenizer:
         if card.modality == "state":
             e = self.entries_per_patch
             return {"modality": "state", "n_tokens": math.ceil(card.state_dim / e), "token_dim": e, "state_dim": card.state_dim}
-        n_grid = len(GRID_CHANNEL_SIZES) if self.grid_mode in CHANNEL_MODES else VIEW_SIZE * VIEW_SIZE
+        n_grid = len(POOLED_GRID_TOKENS.get(self.grid_mode, ())) or VIEW_SIZE * VIEW_SIZE
         return {
             "modality": "grid",
             "grid_mode": self.grid_mode,

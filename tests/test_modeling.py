@@ -6,6 +6,7 @@ import json
 
 import pytest
 import torch
+from minigrid.core.constants import OBJECT_TO_IDX
 from transformers import AutoConfig, AutoModel
 
 from generalist import PDiTConfig, PDiTForMultiTask
@@ -159,6 +160,42 @@ def test_onehot_grid_tokens_map_each_channels_one_hot_plane_linearly(tmp_path, v
     model.save_pretrained(tmp_path / "ckpt")
     loaded = AutoModel.from_pretrained(tmp_path / "ckpt").eval()
     assert loaded.tokenizer.grid_mode == "onehot"
+    ours, theirs = model({task: sub}, return_loss=False), loaded({task: sub}, return_loss=False)
+    assert torch.equal(ours.predictions[task], theirs.predictions[task])
+
+
+@pytest.mark.parametrize("variant", ["pdit", "dt"])
+def test_joint_grid_token_sums_one_embedding_per_cell_and_its_whole_code(tmp_path, variant):
+    """In joint mode the view is one token, the sum over cells of one row per (cell, object,
+    colour, state): the same object in another colour is another row (type and colour are bound
+    before the perceiver pools), and a save/load round trip keeps it."""
+    task = "babyai/goto-redball"
+    tokenizer = make_tokenizer((task,), grid_mode="joint")
+    assert tokenizer.token_spec(task)["n_grid_tokens"] == 1
+    model = build_model([task], preset="tiny", tokenizer=tokenizer, variant=variant, context_length=K).eval()
+    sub = task_batch(tokenizer, task, b=2, K=K)
+    embedding = model.observation_embedding if variant == "pdit" else model.flat_encoder.tokens
+    tokens = lambda obs: embedding.observation_tokens(model.task_entry(task), obs)[0][0]  # noqa: E731
+    grid = tokens(sub["observations"])
+    assert grid.shape == (2, K, 1, model.config.perceiver_width)
+    cells, weight = sub["observations"]["cells"], embedding.cell_values.weight
+    n_object, n_color, n_state = GRID_CHANNEL_SIZES
+    codes = (cells[..., 0] * n_color + cells[..., 1]) * n_state + cells[..., 2]  # [b, K, 49]
+    one_hot = torch.nn.functional.one_hot(codes, n_object * n_color * n_state).flatten(-2).float()
+    assert one_hot.shape[-1] == weight.shape[0]
+    torch.testing.assert_close(grid[..., 0, :], one_hot @ weight)
+    b, k, i = (int(x) for x in torch.nonzero(cells[..., 0] == OBJECT_TO_IDX["ball"])[0])  # a ball in view
+    ball, colour, state = cells[b, k, i].tolist()
+    other = 0 if colour else 1
+    recoloured = clone(sub["observations"])
+    recoloured["cells"][b, k, i, 1] = other  # the same ball in another colour: another row
+    cell_rows = i * n_object * n_color * n_state
+    was, now = ((ball * n_color + c) * n_state + state for c in (colour, other))
+    torch.testing.assert_close(tokens(recoloured)[b, k, 0] - grid[b, k, 0],
+                               weight[cell_rows + now] - weight[cell_rows + was])
+    model.save_pretrained(tmp_path / "ckpt")
+    loaded = AutoModel.from_pretrained(tmp_path / "ckpt").eval()
+    assert loaded.tokenizer.grid_mode == "joint"
     ours, theirs = model({task: sub}, return_loss=False), loaded({task: sub}, return_loss=False)
     assert torch.equal(ours.predictions[task], theirs.predictions[task])
 

@@ -124,7 +124,7 @@ def test_missing_statistics_are_loud(states, tmp_path):
         UnifiedTokenizer.from_pretrained(tmp_path)
 
 
-def test_grid_cell_plane_and_onehot_modes(grid_batch):
+def test_grid_cell_plane_onehot_and_joint_modes(grid_batch):
     cell = _tokenizer().tokenize("babyai/goto-local", grid_batch)
     assert list(cell) == ["cells", "direction", "mission", "mission_mask"]
     image = grid_batch["image"]
@@ -146,6 +146,10 @@ def test_grid_cell_plane_and_onehot_modes(grid_batch):
     assert list(tokens) == ["cells", "direction", "mission", "mission_mask"]
     torch.testing.assert_close(tokens["cells"], cell["cells"])
     assert onehot.token_spec("babyai/goto-local")["n_grid_tokens"] == 3
+
+    joint = _tokenizer(grid_mode="joint")  # the cells' ids too, one token for the whole view
+    torch.testing.assert_close(joint.tokenize("babyai/goto-local", grid_batch)["cells"], cell["cells"])
+    assert joint.token_spec("babyai/goto-local")["n_grid_tokens"] == 1
 
 
 def test_mission_words_and_mask(grid_batch):

@@ -15,13 +15,12 @@ from torch import Tensor, nn
 
 from .. import modeling_pdit
 from ..modeling_pdit import PDiTForMultiTask, frames_from_patches
-from ..tokenization import CHANNEL_MODES, FRAME_SIZE
+from ..tokenization import FRAME_SIZE, POOLED_GRID_TOKENS
 
 DIRECTIONS = ("right", "down", "left", "up")  # minigrid's agent direction ids
 _CELL_CODES = {"wall": "W", "floor": "F", "door": "D", "key": "K", "ball": "B", "box": "X", "goal": "G",
                "lava": "L", "agent": "A", "unseen": "·"}
 _TEXT_COLOURS = {"yellow": "gold", "grey": "lightgrey"}
-_PLANE_NAMES = ("object plane", "colour plane", "state plane")
 
 
 @dataclass(frozen=True)
@@ -77,7 +76,7 @@ class ObservationView:
         if self.modality == "state":  # every entry shows the value of the token that holds it
             entries = np.repeat(values, self.token_spec["token_dim"], axis=-1)[..., : self.token_spec["state_dim"]]
             return ObservationMap(None, entries)
-        if self.token_spec["grid_mode"] in CHANNEL_MODES:
+        if self.token_spec["grid_mode"] in POOLED_GRID_TOKENS:
             return ObservationMap(None, values)
         n = self.token_spec["n_grid_tokens"]
         side = math.isqrt(n)
@@ -89,7 +88,7 @@ class ObservationView:
         if self.modality == "state":
             entries = self.card.observation.get("entries")
             return list(entries) if entries else [f"s{i}" for i in range(self.token_spec["state_dim"])]
-        planes = list(_PLANE_NAMES) if self.token_spec["grid_mode"] in CHANNEL_MODES else []
+        planes = list(POOLED_GRID_TOKENS.get(self.token_spec["grid_mode"], ()))
         direction = DIRECTIONS[int(self.observations["direction"][b, k])]
         n_words = length - len(planes) - 1
         words = [self.vocabulary[int(i)] for i in self.observations["mission"][b, k, :n_words]]

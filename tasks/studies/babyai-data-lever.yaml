@@ -27,3 +27,6 @@ runs:
   # the shortcut scaled by tanh(g_l), one learnt gate per deciding layer starting at 0 (beyond the
   # paper): the perceiver's path trains first, the flat map joins where it lowers the loss
   pdit-8000-steps-shortcut-gate: {overrides: [model.variant=pdit, training.steps=8000, model.observation_shortcut=true, model.observation_shortcut_gate=true], seeds: [0]}
+  # the grid coding the pickup counts point at (docs/babyai.md): the view as one token, each cell's
+  # (object, colour, state) one embedding, so type and colour are bound before the perceiver pools
+  pdit-8000-steps-joint: {overrides: [model.variant=pdit, training.steps=8000, tokenizer.grid_mode=joint], seeds: [0]}
