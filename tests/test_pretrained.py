@@ -83,6 +83,7 @@ def test_pickup_counts_replay_the_harness_episodes_and_classify_every_pickup() -
     assert counts["successes"] == counts["ends"].get("success", 0) == sum(r["success"] for r in harness)
     assert set(counts["ends"]) <= {"success", "failure, free", "failure, holding"}
     kinds = {"mission object", "other object", "nothing to pick up"}
+    assert sum(counts["first_pickups"].values()) == 8 and set(counts["first_pickups"]) <= kinds | {"no pickup"}
     assert all(held in ("free", "holding") and kind in kinds
                for held, kind in (key.split("/") for key in counts["pickups"]))
     assert counts["pickups"].get("free/mission object", 0) >= counts["successes"] > 0

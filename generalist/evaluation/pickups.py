@@ -4,7 +4,8 @@ The harness says how often a model succeeds; on the levels that need a pickup (P
 PutNextLocal) this says why it fails. It replays the harness's episodes (the task card's seeds, the
 first target return, greedy) one environment at a time and classifies every `pickup` action by
 what the agent held and what was in front of it (the mission's object, another object, nothing),
-and every episode by how it ended (success, or a failure while holding something or not).
+and every episode by how it ended (success, or a failure while holding something or not) and by
+what its first pickup took.
 docs/babyai.md uses it to tell an agent that cannot tell objects apart (wrong pickups) from one
 that cannot find them (no pickups at all).
 
@@ -43,8 +44,9 @@ def _pickup_target(task: str, instruction: Any) -> Any:
 
 
 def count_pickups(model: Any, task: str, episodes: int | None = None) -> dict[str, Any]:
-    """`{"episodes", "successes", "ends": {end: n}, "pickups": {"held/front": n}}` over the
-    card's first `episodes` seeds (all of them by default) at its first target return."""
+    """`{"episodes", "successes", "ends": {end: n}, "first_pickups": {front: n}, "pickups":
+    {"held/front": n}}` over the card's first `episodes` seeds (all of them by default) at its
+    first target return; an episode without a pickup counts as "no pickup" among the first."""
     card = get_task(task)
     if card.domain != "babyai":
         raise InvalidValueError(f"{task}: pickups are counted on BabyAI levels only, not {card.domain!r}")
@@ -52,12 +54,12 @@ def count_pickups(model: Any, task: str, episodes: int | None = None) -> dict[st
     target = card.evaluation.target_returns[0]
     env = make_vec_env(card, 1, vectorization="sync")
     policy = ModelPolicy(model, card.name, 1, None, 0.0)
-    ends, pickups = Counter(), Counter()
+    ends, firsts, pickups = Counter(), Counter(), Counter()
     try:
         for seed in seeds:
             observations, _ = env.reset(seed=[seed])
             policy.reset(np.ones(1, dtype=bool), [target], [seed])
-            inner, rewards, held = env.envs[0].unwrapped, None, "free"
+            inner, rewards, held, first = env.envs[0].unwrapped, None, "free", "no pickup"
             wanted = _pickup_target(card.name, inner.instrs)
             while True:
                 action = policy.act(observations, rewards)
@@ -67,14 +69,16 @@ def count_pickups(model: Any, task: str, episodes: int | None = None) -> dict[st
                     kind = ("mission object" if front in wanted.obj_set else "other object") \
                         if front is not None and front.can_pickup() else "nothing to pick up"
                     pickups[f"{held}/{kind}"] += 1
+                    first = kind if first == "no pickup" else first
                 observations, rewards, terminated, truncated, _ = env.step(action)
                 if terminated[0] or truncated[0]:
                     break
             ends["success" if rewards[0] > 0 else f"failure, {held}"] += 1
+            firsts[first] += 1
     finally:
         env.close()
     return {"task": card.name, "episodes": len(seeds), "target": target, "successes": ends["success"],
-            "ends": dict(sorted(ends.items())), "pickups": dict(sorted(pickups.items(), key=lambda kv: -kv[1]))}
+            "ends": dict(sorted(ends.items())), "first_pickups": dict(sorted(firsts.items())), "pickups": dict(sorted(pickups.items(), key=lambda kv: -kv[1]))}
 
 
 def main(argv: list[str] | None = None) -> int:
