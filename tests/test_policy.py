@@ -98,7 +98,7 @@ def test_controllers_plug_in_through_the_adapter():
 def test_a_controller_plays_in_the_harness_over_a_sync_vector_env():
     """The same adapter serves the harness: one controller per sub-environment of a sync vector
     env (the bot reads each sub-environment's level), reset after the harness's seeded resets."""
-    from generalist.data.policies import _BabyAIBotController
+    from generalist.data.policies import BabyAIBotController
     from generalist.envs import make_vec_env
     from generalist.evaluation import run_episodes
     from generalist.policy import ControllerPolicy
@@ -106,7 +106,7 @@ def test_a_controller_plays_in_the_harness_over_a_sync_vector_env():
     task = get_task("babyai/goto-redball")
     env = make_vec_env(task, 2, vectorization="sync")
     try:
-        policy = ControllerPolicy(env.envs, [_BabyAIBotController() for _ in env.envs])
+        policy = ControllerPolicy(env.envs, [BabyAIBotController() for _ in env.envs])
         records, _ = run_episodes(env, policy, task, [(seed, None) for seed in range(5)])
     finally:
         env.close()

@@ -89,6 +89,13 @@ def test_pickup_counts_replay_the_harness_episodes_and_classify_every_pickup() -
     assert counts["pickups"].get("free/mission object", 0) >= counts["successes"] > 0
 
 
+def test_pickup_counts_of_the_bot_solve_every_episode_and_take_the_mission_object() -> None:
+    from generalist.evaluation.pickups import count_pickups
+
+    counts = count_pickups("bot", "babyai/putnext-local", episodes=4)
+    assert counts["ends"] == {"success": 4} and counts["pickups"].get("free/mission object", 0) >= 4
+
+
 @pytest.mark.parametrize("task", ["babyai/goto-local", "mujoco/hopper"])
 def test_pickup_counts_refuse_a_task_without_pickups(task) -> None:
     from generalist.evaluation.pickups import count_pickups

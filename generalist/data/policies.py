@@ -57,7 +57,7 @@ class PolicySpec:
     deterministic: bool = False
 
 
-class _BabyAIBotController:
+class BabyAIBotController:
     """A `Controller`: minigrid's BabyAIBot. It plans from the true level state, so it is
     rebuilt every episode."""
 
@@ -115,7 +115,7 @@ def _make_policy(spec: PolicySpec, task: TaskSpec, env: gym.Env) -> Policy:
     if spec.kind == "random":
         return RandomPolicy(task, 1)
     if spec.kind == "babyai-bot":
-        return ControllerPolicy([env], [_BabyAIBotController()])
+        return ControllerPolicy([env], [BabyAIBotController()])
     if spec.kind == "sac":
         return ControllerPolicy([env], [_SACController(spec, task, env)])
     if spec.kind == "ppo":

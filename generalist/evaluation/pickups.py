@@ -6,10 +6,11 @@ first target return, greedy) one environment at a time and classifies every `pic
 what the agent held and what was in front of it (the mission's object, another object, nothing),
 and every episode by how it ended (success, or a failure while holding something or not) and by
 what its first pickup took.
-docs/babyai.md uses it to tell an agent that cannot tell objects apart (wrong pickups) from one
-that cannot find them (no pickups at all).
+`bot` in place of a model counts minigrid's BabyAIBot on the same episodes, the behaviour the
+models imitate (it too picks up objects that block its way). docs/babyai.md uses the counts to
+tell an agent that cannot tell objects apart (wrong pickups) from one that cannot find them.
 
-    python scripts/babyai_pickups.py --task babyai/pickup-loc --models pretrained/babyai-pdit-small
+    python scripts/babyai_pickups.py --task babyai/pickup-loc --models bot pretrained/babyai-pdit-small
 
 The counts come from the environment's own state (`carrying`, the cell in front, the mission's
 matching objects), not from the model's inputs.
@@ -26,8 +27,10 @@ import numpy as np
 from minigrid.core.actions import Actions
 from minigrid.envs.babyai.core.verifier import PickupInstr, PutNextInstr
 
+from ..data.policies import BabyAIBotController
 from ..envs import make_vec_env
 from ..errors import InvalidValueError
+from ..policy import ControllerPolicy
 from ..rollout import ModelPolicy
 from ..tasks import get_task
 
@@ -44,7 +47,7 @@ def _pickup_target(task: str, instruction: Any) -> Any:
 
 
 def count_pickups(model: Any, task: str, episodes: int | None = None) -> dict[str, Any]:
-    """`{"episodes", "successes", "ends": {end: n}, "first_pickups": {front: n}, "pickups":
+    """For a model, or "bot" for minigrid's BabyAIBot: `{"episodes", "successes", "ends": {end: n}, "first_pickups": {front: n}, "pickups":
     {"held/front": n}}` over the card's first `episodes` seeds (all of them by default) at its
     first target return; an episode without a pickup counts as "no pickup" among the first."""
     card = get_task(task)
@@ -53,7 +56,8 @@ def count_pickups(model: Any, task: str, episodes: int | None = None) -> dict[st
     seeds = list(card.evaluation.seeds)[:episodes]
     target = card.evaluation.target_returns[0]
     env = make_vec_env(card, 1, vectorization="sync")
-    policy = ModelPolicy(model, card.name, 1, None, 0.0)
+    policy = ControllerPolicy(env.envs, [BabyAIBotController()]) if model == "bot" \
+        else ModelPolicy(model, card.name, 1, None, 0.0)
     ends, firsts, pickups = Counter(), Counter(), Counter()
     try:
         for seed in seeds:
@@ -86,13 +90,14 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", action="append", required=True, help="a BabyAI level with pickups (repeatable)")
-    parser.add_argument("--models", nargs="+", required=True, help="model directories (save_pretrained format)")
+    parser.add_argument("--models", nargs="+", required=True,
+                        help="model directories (save_pretrained format), or bot for minigrid's BabyAIBot")
     parser.add_argument("--episodes", type=int, default=None, help="the card's first N seeds (default: all)")
     parser.add_argument("--out", type=Path, default=None, help="write the counts to this JSON file")
     args = parser.parse_args(argv)
     rows = []
     for path in map(Path, args.models):
-        model = AutoModel.from_pretrained(path).eval()
+        model = "bot" if str(path) == "bot" else AutoModel.from_pretrained(path).eval()
         name = path.parent.name if path.name == "model" else path.name  # a run's final model: the run's name
         for task in args.task:
             row = {"model": name, **count_pickups(model, task, args.episodes)}

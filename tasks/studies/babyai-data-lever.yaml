@@ -30,3 +30,4 @@ runs:
   # the grid coding the pickup counts point at (docs/babyai.md): the view as one token, each cell's
   # (object, colour, state) one embedding, so type and colour are bound before the perceiver pools
   pdit-8000-steps-joint: {overrides: [model.variant=pdit, training.steps=8000, tokenizer.grid_mode=joint], seeds: [0]}
+  dt-8000-steps-joint: {overrides: [model.variant=dt, training.steps=8000, tokenizer.grid_mode=joint], seeds: [0]}
