@@ -255,10 +255,14 @@ def ensure_data(study: Study) -> dict[str, dict[str, Any]]:
 CURVE_POINTS = 6
 
 
+def _metrics(out: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in (out / "metrics.jsonl").read_text(encoding="utf-8").splitlines() if line]
+
+
 def loss_curve(out: Path, steps: int) -> list[list[float]]:
     """`[[bin end step, mean logged loss in the bin], ...]`, CURVE_POINTS equal bins of the run:
     single logged losses are one batch each, too noisy to compare runs by."""
-    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text(encoding="utf-8").splitlines() if line]
+    rows = _metrics(out)
     width = max(1, steps // CURVE_POINTS)
     curve = []
     for end in range(width, steps + 1, width):
@@ -266,6 +270,13 @@ def loss_curve(out: Path, steps: int) -> list[list[float]]:
         if losses:
             curve.append([end, round(sum(losses) / len(losses), 4)])
     return curve
+
+
+def evaluation_curve(out: Path) -> list[dict[str, Any]]:
+    """The periodic evaluations of a run whose recipe sets `evaluation.every` (mean return per
+    task, and the mean normalised score), one row per evaluated step; [] without them."""
+    return [{key.removeprefix("eval/"): value for key, value in row.items()}
+            for row in _metrics(out) if any(key.startswith("eval/") for key in row)]
 
 
 def _timed_training(recipe: dict[str, Any]) -> tuple[Path, float, int]:
@@ -326,7 +337,8 @@ def run_one(study: Study, run: RunSpec, seed: int, runs_dir: str | Path, results
         "training": {"steps": steps, "wall_seconds": round(wall, 1), "pieces": pieces,
                      "mixed_precision": json.loads((out / "ranks" / "rank-0.json").read_text())["mixed_precision"],
                      "cpu": cpu_name(),
-                     "loss_curve": loss_curve(out, steps)},
+                     "loss_curve": loss_curve(out, steps),
+                     **({"evaluation_curve": curve} if (curve := evaluation_curve(out)) else {})},
         "evaluation": None,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }

@@ -102,6 +102,19 @@ def test_a_medium_replay_buffer_is_named_by_where_its_sac_run_stopped_and_its_bu
         studies.load_study(_write_study(tmp_path, data=[medium]))
 
 
+def test_a_summary_keeps_the_periodic_evaluations_beside_the_loss_curve(tmp_path) -> None:
+    rows = [{"step": 1, "loss": 2.0}, {"step": 2, "loss": 1.0},
+            {"step": 2, "eval/babyai/goto-redball": 0.5, "eval/mean_normalized_score": 40.0},
+            {"step": 3, "loss": 0.5}, {"step": 4, "loss": 0.25}, {"step": 4, "eval/babyai/goto-redball": 0.75}]
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert studies.loss_curve(tmp_path, 4) == [[1, 2.0], [2, 1.0], [3, 0.5], [4, 0.25]]
+    assert studies.evaluation_curve(tmp_path) == [
+        {"step": 2, "babyai/goto-redball": 0.5, "mean_normalized_score": 40.0},
+        {"step": 4, "babyai/goto-redball": 0.75}]
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows if "loss" in r))
+    assert studies.evaluation_curve(tmp_path) == []
+
+
 @pytest.mark.slow
 def test_a_study_trains_evaluates_records_and_renders(tmp_path, home) -> None:
     study = studies.load_study(_write_study(tmp_path))

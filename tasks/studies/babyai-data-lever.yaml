@@ -31,3 +31,6 @@ runs:
   # (object, colour, state) one embedding, so type and colour are bound before the perceiver pools
   pdit-8000-steps-joint: {overrides: [model.variant=pdit, training.steps=8000, tokenizer.grid_mode=joint], seeds: [0]}
   dt-8000-steps-joint: {overrides: [model.variant=dt, training.steps=8000, tokenizer.grid_mode=joint], seeds: [0]}
+  # dt-16000-steps again on a second seed, evaluated every 2000 steps (the harness's 100 episodes a
+  # level) to show where its success peaks: the summary keeps the curve (training.evaluation_curve)
+  dt-16000-steps-eval2000: {overrides: [model.variant=dt, training.steps=16000, evaluation.every=2000, evaluation.episodes=100], seeds: [1]}
