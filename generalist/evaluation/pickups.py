@@ -6,6 +6,7 @@ first target return, greedy) one environment at a time and classifies every `pic
 what the agent held and what was in front of it (the mission's object, another object, nothing),
 and every episode by how it ended (success, or a failure while holding something or not) and by
 what its first pickup took.
+
 `bot` in place of a model counts minigrid's BabyAIBot on the same episodes, the behaviour the
 models imitate (it too picks up objects that block its way). docs/babyai.md uses the counts to
 tell an agent that cannot tell objects apart (wrong pickups) from one that cannot find them.
@@ -47,9 +48,10 @@ def _pickup_target(task: str, instruction: Any) -> Any:
 
 
 def count_pickups(model: Any, task: str, episodes: int | None = None) -> dict[str, Any]:
-    """For a model, or "bot" for minigrid's BabyAIBot: `{"episodes", "successes", "ends": {end: n}, "first_pickups": {front: n}, "pickups":
-    {"held/front": n}}` over the card's first `episodes` seeds (all of them by default) at its
-    first target return; an episode without a pickup counts as "no pickup" among the first."""
+    """Count a model's pickups, or minigrid's BabyAIBot's for `model="bot"`, over the card's first
+    `episodes` seeds (all of them by default) at its first target return: `{"episodes",
+    "successes", "ends": {end: n}, "first_pickups": {front: n}, "pickups": {"held/front": n}}`;
+    an episode without a pickup counts as "no pickup" among the first."""
     card = get_task(task)
     if card.domain != "babyai":
         raise InvalidValueError(f"{task}: pickups are counted on BabyAI levels only, not {card.domain!r}")
@@ -82,7 +84,8 @@ def count_pickups(model: Any, task: str, episodes: int | None = None) -> dict[st
     finally:
         env.close()
     return {"task": card.name, "episodes": len(seeds), "target": target, "successes": ends["success"],
-            "ends": dict(sorted(ends.items())), "first_pickups": dict(sorted(firsts.items())), "pickups": dict(sorted(pickups.items(), key=lambda kv: -kv[1]))}
+            "ends": dict(sorted(ends.items())), "first_pickups": dict(sorted(firsts.items())),
+            "pickups": dict(sorted(pickups.items(), key=lambda kv: -kv[1]))}
 
 
 def main(argv: list[str] | None = None) -> int:
