@@ -12,8 +12,8 @@ The output contract (keys, dtypes, shapes) is docs/architecture.md's "Tokenizer 
   onehot mode one token per channel (the model embeds every (cell, id) pair and sums over the
   view) and in joint mode one token for the view (the model embeds every (cell, object, colour,
   state) and sums over the view), or, in plane mode, `planes` float32 `[..., 3, 49]` (each
-  channel of the view one token, holding raw ids, the released code's choice); `direction` int64 `[...]`; `mission` int64
-  `[..., M]` word ids (0 = PAD, 1 = UNK); `mission_mask` bool `[..., M]`, True on words.
+  channel of the view one token, holding raw ids, the released code's choice); `direction` int64
+  `[...]`; `mission` int64 `[..., M]` word ids (0 = PAD, 1 = UNK); `mission_mask` bool `[..., M]`, True on words.
 
 Inputs are numpy arrays or torch tensors with any leading dims; outputs are torch tensors on the
 input's device. Malformed input raises ValueError naming the task, the field and what was expected.

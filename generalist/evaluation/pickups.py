@@ -2,9 +2,9 @@
 
 The harness says how often a model succeeds; on the levels that need a pickup (PickupLoc,
 PutNextLocal) this says why it fails. It replays the harness's episodes (the task card's seeds, the
-first target return, greedy) one environment at a time and classifies every `pickup` action by
-what the agent held and what was in front of it (the mission's object, another object, nothing),
-and every episode by how it ended (success, or a failure while holding something or not) and by
+first target return, greedy) through the harness's own episode loop on one environment, and
+classifies every `pickup` action by what the agent held and what was in front of it (the
+mission's object, another object, nothing), and every episode by how it ended (success, or a failure while holding something or not) and by
 what its first pickup took.
 
 `bot` in place of a model counts minigrid's BabyAIBot on the same episodes, the behaviour the
@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,9 +32,10 @@ from minigrid.envs.babyai.core.verifier import PickupInstr, PutNextInstr
 from ..data.policies import BabyAIBotController
 from ..envs import make_vec_env
 from ..errors import InvalidValueError
-from ..policy import ControllerPolicy
+from ..policy import ControllerPolicy, Policy
 from ..rollout import ModelPolicy
 from ..tasks import get_task
+from .episode_loop import run_episodes
 
 
 def _pickup_target(task: str, instruction: Any) -> Any:
@@ -45,6 +47,37 @@ def _pickup_target(task: str, instruction: Any) -> Any:
         return instruction.desc_move
     raise InvalidValueError(f"{task}: the mission is a {type(instruction).__name__}, which picks nothing up; "
                             "expected a level whose missions are PickupInstr or PutNextInstr")
+
+
+class _PickupWatcher:
+    """A `Policy` around another over one environment: before each action it reads that
+    environment's state and counts what a pickup takes, so the harness's own episode loop
+    (`run_episodes`) drives the episodes and the counts describe exactly those."""
+
+    def __init__(self, task: str, policy: Policy, env: Any) -> None:
+        self.task, self.policy, self.level = task, policy, env.envs[0].unwrapped
+        self.held: list[str] = []  # per episode, at its last action: "free" or "holding"
+        self.firsts: list[str] = []  # per episode: what its first pickup took
+        self.pickups: Counter[str] = Counter()
+
+    def reset(self, envs: np.ndarray, targets: Sequence[float | None], seeds: Sequence[int | None]) -> None:
+        self.policy.reset(envs, targets, seeds)
+        self.wanted = _pickup_target(self.task, self.level.instrs)
+        self.held.append("free")
+        self.firsts.append("no pickup")
+
+    def act(self, observations: Any, rewards: np.ndarray | None) -> np.ndarray:
+        action = self.policy.act(observations, rewards)
+        level = self.level
+        self.held[-1] = "holding" if level.carrying is not None else "free"
+        if int(action[0]) == Actions.pickup:
+            front = level.grid.get(*level.front_pos)
+            kind = ("mission object" if front in self.wanted.obj_set else "other object") \
+                if front is not None and front.can_pickup() else "nothing to pick up"
+            self.pickups[f"{self.held[-1]}/{kind}"] += 1
+            if self.firsts[-1] == "no pickup":
+                self.firsts[-1] = kind
+        return action
 
 
 def count_pickups(model: Any, task: str, episodes: int | None = None) -> dict[str, Any]:
@@ -60,32 +93,15 @@ def count_pickups(model: Any, task: str, episodes: int | None = None) -> dict[st
     env = make_vec_env(card, 1, vectorization="sync")
     policy = ControllerPolicy(env.envs, [BabyAIBotController()]) if model == "bot" \
         else ModelPolicy(model, card.name, 1, None, 0.0)
-    ends, firsts, pickups = Counter(), Counter(), Counter()
+    watcher = _PickupWatcher(card.name, policy, env)
     try:
-        for seed in seeds:
-            observations, _ = env.reset(seed=[seed])
-            policy.reset(np.ones(1, dtype=bool), [target], [seed])
-            inner, rewards, held, first = env.envs[0].unwrapped, None, "free", "no pickup"
-            wanted = _pickup_target(card.name, inner.instrs)
-            while True:
-                action = policy.act(observations, rewards)
-                held = "holding" if inner.carrying is not None else "free"
-                if int(action[0]) == Actions.pickup:
-                    front = inner.grid.get(*inner.front_pos)
-                    kind = ("mission object" if front in wanted.obj_set else "other object") \
-                        if front is not None and front.can_pickup() else "nothing to pick up"
-                    pickups[f"{held}/{kind}"] += 1
-                    first = kind if first == "no pickup" else first
-                observations, rewards, terminated, truncated, _ = env.step(action)
-                if terminated[0] or truncated[0]:
-                    break
-            ends["success" if rewards[0] > 0 else f"failure, {held}"] += 1
-            firsts[first] += 1
+        records, _ = run_episodes(env, watcher, card, [(seed, target) for seed in seeds])
     finally:
         env.close()
+    ends = Counter("success" if r["success"] else f"failure, {held}" for r, held in zip(records, watcher.held))
     return {"task": card.name, "episodes": len(seeds), "target": target, "successes": ends["success"],
-            "ends": dict(sorted(ends.items())), "first_pickups": dict(sorted(firsts.items())),
-            "pickups": dict(sorted(pickups.items(), key=lambda kv: -kv[1]))}
+            "ends": dict(sorted(ends.items())), "first_pickups": dict(sorted(Counter(watcher.firsts).items())),
+            "pickups": dict(sorted(watcher.pickups.items(), key=lambda kv: -kv[1]))}
 
 
 def main(argv: list[str] | None = None) -> int:
