@@ -238,8 +238,17 @@ def test_offline_metrics_equal_predictions_on_training_windows(task):
     taken = torch.as_tensor(windows["actions"][:, -1])
     assert metrics["steps"] == steps
     if spec.action_space.kind == "discrete":
-        assert metrics["action_accuracy"] == pytest.approx(float((predicted.argmax(-1) == taken).float().mean()))
+        correct = (predicted.argmax(-1) == taken).numpy()
+        assert metrics["action_accuracy"] == pytest.approx(float(correct.mean()))
+        # the copycat check: steps with a previous step in their episode, and those whose action changes
+        continuing = np.asarray(windows["attention_mask"][:, -2], dtype=bool)
+        repeats = windows["actions"][:, -1] == windows["actions"][:, -2]
+        changed = continuing & ~repeats
+        assert 0 < changed.sum() < continuing.sum()
+        assert metrics["action_repeat_rate"] == pytest.approx(float((continuing & repeats).sum() / continuing.sum()))
+        assert metrics["changed_action_accuracy"] == pytest.approx(float(correct[changed].mean()))
     else:
+        assert "changed_action_accuracy" not in metrics
         assert metrics["action_mse"] == pytest.approx(float(((predicted - taken) ** 2).mean()), rel=1e-5)
 
 

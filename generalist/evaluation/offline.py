@@ -22,6 +22,13 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
     (`first_step_...`: a decision with no history to copy from). `table` is a
     `generalist.data.EpisodeTable`.
 
+    Discrete actions also get the copycat check (Wen et al. 2020, "Fighting copycat agents"):
+    `action_repeat_rate`, the share of later steps whose logged action repeats the previous one
+    (the accuracy of a predictor that copies its last action), and `changed_action_accuracy`, the
+    accuracy on the steps where the logged action changes, where copying always fails. High
+    accuracy that matches the repeat rate, with a low changed-step accuracy, means the model
+    predicts from its action history rather than from what it observes.
+
     `shown_missions` (BabyAI) replaces the mission the model reads in the episodes it names, all
     else logged as it was: how much the accuracy falls says how much the decisions read the
     mission (`generalist.evaluation.mission_reliance`)."""
@@ -45,6 +52,7 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
     use_cache = model.supports_perception_cache if use_cache is None else use_cache
     state = rollout.initial_state(model, card.name, n, [episode_return[e] for e in slot], use_cache, precision)
     total, first, steps = 0.0, 0.0, 0
+    later, repeated, changed_correct = 0, 0, 0.0
     while active.any():
         observations = {c: column.take(column.offsets[slot] + t) for c, column in columns.items()}
         observations.update({c: [values[e] for e in slot] for c, values in constant.items()})
@@ -54,6 +62,11 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
         state = rollout.set_last_actions(state, taken)
         if card.action_space.kind == "discrete":
             scores = (predicted == taken).astype(np.float64)
+            continuing = active & (t > 0)
+            repeats = taken == logged.take(logged.offsets[slot] + np.maximum(t - 1, 0))
+            later += int(continuing.sum())
+            repeated += int((continuing & repeats).sum())
+            changed_correct += float(scores[continuing & ~repeats].sum())
         else:
             scores = ((predicted - taken) ** 2).mean(axis=-1)
         total += float(scores[active].sum())
@@ -67,4 +80,9 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
             else:  # nothing left for this slot: it replays its last step, outside the metric
                 active[i], t[i] = False, t[i] - 1
     metric = "action_accuracy" if card.action_space.kind == "discrete" else "action_mse"
-    return {"episodes": len(episodes), "steps": steps, metric: total / steps, f"first_step_{metric}": first / len(episodes)}
+    metrics = {"episodes": len(episodes), "steps": steps, metric: total / steps, f"first_step_{metric}": first / len(episodes)}
+    if card.action_space.kind == "discrete":
+        changed = later - repeated
+        metrics["action_repeat_rate"] = repeated / later if later else None
+        metrics["changed_action_accuracy"] = changed_correct / changed if changed else None
+    return metrics
