@@ -169,6 +169,7 @@ FIELDS: dict[str, Callable[[Any], str | None]] = {
     "observation_shortcut": checks.boolean,
     "observation_shortcut_gate": checks.boolean,
     "task_loss_weights": checks.optional(checks.mapping_of(checks.number(0.0))),
+    "action_change_weight": checks.number(0.0),
 }
 
 #: Keyword arguments PretrainedConfig itself handles (or that older transformers releases wrote into
@@ -264,6 +265,13 @@ class PDiTConfig(PretrainedConfig):
             g_l per deciding layer starting at 0, so the perceiver's path trains first and the
             flat map joins where it helps (needs `observation_shortcut`).
         task_loss_weights: optional `{task name: weight}`; missing tasks weigh 1.
+        action_change_weight: beyond the paper: the loss weight, in discrete tasks, of a step whose
+            logged action differs from the previous step's in the window (others weigh 1; a
+            window's first step has no previous step in it and weighs 1). A behaviour policy that
+            repeats its action on most steps (Pong's expert: 96%) lets a model with action
+            history reach its accuracy by copying (the copycat check of docs/evaluation.md);
+            weighting the changes is the keyframe remedy (Wen et al. 2021, "Keyframe-Focused
+            Visual Imitation Learning"). 1 is the plain cross-entropy; needs K >= 2.
     """
 
     model_type = "pdit"
@@ -289,6 +297,7 @@ class PDiTConfig(PretrainedConfig):
         observation_shortcut: bool = False,
         observation_shortcut_gate: bool = False,
         task_loss_weights: dict[str, float] | None = None,
+        action_change_weight: float = 1.0,
         **kwargs: Any,
     ) -> None:
         check_fields({k: v for k, v in locals().items() if k in FIELDS})
@@ -315,6 +324,7 @@ class PDiTConfig(PretrainedConfig):
         self.observation_shortcut = observation_shortcut
         self.observation_shortcut_gate = observation_shortcut_gate
         self.task_loss_weights = dict(task_loss_weights or {})
+        self.action_change_weight = action_change_weight
         super().__init__(**kwargs)
         self._check()
 
@@ -364,6 +374,10 @@ class PDiTConfig(PretrainedConfig):
             raise InvalidValueError(f"PDiTConfig.observation_shortcut=True needs a variant that perceives each "
                                     f"observation with perceiving blocks (pdit, vanilla, no_dense); "
                                     f"variant {self.variant!r} does not")
+        if self.action_change_weight != 1.0 and self.context_length < 2:
+            raise InvalidValueError(f"PDiTConfig.action_change_weight={self.action_change_weight} weighs steps whose "
+                                    "action differs from the previous step's in the window; with context_length=1 "
+                                    "a window has no previous step (use context_length >= 2, or weight 1)")
         if self.observation_shortcut_gate and not self.observation_shortcut:
             raise InvalidValueError("PDiTConfig.observation_shortcut_gate=True gates the observation shortcut, "
                                     "so it needs observation_shortcut=True")

@@ -788,7 +788,15 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
     def _task_loss(self, part: TaskRows, prediction: Tensor) -> Tensor:
         valid = part.attention_mask.bool()
         if part.task.discrete:
-            return F.cross_entropy(prediction[valid], part.actions.long()[valid])
+            actions = part.actions.long()
+            if self.config.action_change_weight == 1.0:
+                return F.cross_entropy(prediction[valid], actions[valid])
+            # keyframe weighting (PDiTConfig.action_change_weight): steps whose action changes
+            changed = torch.zeros_like(valid)
+            changed[:, 1:] = valid[:, :-1] & (actions[:, 1:] != actions[:, :-1])
+            weights = torch.where(changed, self.config.action_change_weight, 1.0)[valid]
+            losses = F.cross_entropy(prediction[valid], actions[valid], reduction="none")
+            return (weights * losses).sum() / weights.sum()
         target = self._action_input(part.task, part.actions)
         return F.mse_loss(self._action_input(part.task, prediction)[valid], target[valid])
 

@@ -336,6 +336,38 @@ def test_observation_shortcut_gate_needs_the_shortcut(tokenizer):
         tiny(tokenizer, "pdit", observation_shortcut_gate=True)
 
 
+def test_action_change_weight_weighs_the_steps_whose_action_changes(tokenizer):
+    """The keyframe weighting: a discrete task's loss is the cross-entropy averaged with weight w
+    on each valid step whose action differs from the previous valid step in its window, 1 on the
+    others (a window's first valid step included); continuous tasks keep their plain loss."""
+    batch = mixed_batch(tokenizer, b=2, K=K)
+    task = "atari/pong"
+    batch[task]["actions"] = torch.tensor([[0, 3, 3, 2], [2, 2, 0, 0]])  # window 0's step 0 is padding
+    plain = tiny(tokenizer)
+    weighted = tiny(tokenizer, action_change_weight=5.0)
+    weighted.load_state_dict(plain.state_dict())
+    with torch.no_grad():
+        base, out = plain(clone(batch)), weighted(clone(batch))
+    logits = out.predictions[task]
+    torch.testing.assert_close(logits, base.predictions[task])
+    steps = torch.nn.functional.cross_entropy(logits.reshape(-1, 6), batch[task]["actions"].reshape(-1),
+                                              reduction="none").view(2, K)
+    # valid: window 0 steps 1-3 (step 1 starts it: weight 1; 3 -> 3 no change; 3 -> 2 a change),
+    # window 1 steps 0-3 (2 -> 2 none, 2 -> 0 a change, 0 -> 0 none)
+    weights = torch.tensor([[0.0, 1.0, 1.0, 5.0], [1.0, 1.0, 5.0, 1.0]])
+    torch.testing.assert_close(out.task_losses[task], (weights * steps).sum() / weights.sum())
+    assert not torch.allclose(out.task_losses[task], base.task_losses[task])
+    for other in ("mujoco/hopper",):
+        torch.testing.assert_close(out.task_losses[other], base.task_losses[other])
+
+
+def test_action_change_weight_needs_a_previous_step_in_the_window(tokenizer):
+    with pytest.raises(ValueError, match="action_change_weight=5.0.*context_length=1"):
+        tiny(tokenizer, action_change_weight=5.0, context_length=1)
+    with pytest.raises(ValueError, match="action_change_weight"):
+        tiny(tokenizer, action_change_weight=-1.0)
+
+
 def test_config_refuses_a_per_task_layout(tokenizer):
     """One layout serves every task; a task entry asking for its own would otherwise be ignored."""
     tasks = tiny(tokenizer).config.tasks
