@@ -140,6 +140,41 @@ def test_episodes_do_not_depend_on_the_number_of_environments():
     assert len({e["length"] for e in one}) > 1  # different episodes, not one repeated
 
 
+class _Alternating:
+    """A `Policy` that plays action 1 on each environment's odd steps and 2 on its even ones."""
+
+    def __init__(self, n: int) -> None:
+        self.t = np.zeros(n, dtype=np.int64)
+
+    def reset(self, envs, targets, seeds) -> None:
+        self.t[envs] = 0
+
+    def act(self, observations, rewards) -> np.ndarray:
+        self.t += 1
+        return np.where(self.t % 2 == 1, 1, 2)
+
+
+def test_episode_records_count_the_actions_a_discrete_policy_chose():
+    """Each record counts its own episode's actions (its slot's counts restart with every new
+    episode), and the summary turns them into each target's action share."""
+    card = get_task("babyai/goto-local")
+    env = make_vec_env(card, 2, vectorization="sync")
+    try:
+        records, _ = episode_loop.run_episodes(env, _Alternating(2), card, [(s, 1.0) for s in range(100000, 100005)],
+                                               max_steps=7)
+    finally:
+        env.close()
+    for r in records:
+        assert len(r["action_counts"]) == card.action_space.n and sum(r["action_counts"]) == r["length"]
+        assert r["action_counts"][1] == (r["length"] + 1) // 2 and r["action_counts"][2] == r["length"] // 2
+    share = summarize(card, records)["action_share"]
+    total = sum(r["length"] for r in records)
+    assert share[1] == pytest.approx(sum((r["length"] + 1) // 2 for r in records) / total, abs=1e-4)
+    assert sum(share) == pytest.approx(1.0, abs=1e-3)
+    continuous = evaluate_task("mujoco/hopper", episodes=2, num_envs=2, max_steps=3, vectorization="sync")
+    assert "action_counts" not in continuous["episodes"][0] and "action_share" not in continuous["summary"]
+
+
 def test_each_environment_gets_its_own_mission(monkeypatch):
     """The classic bug: every environment of a vector env conditioned on the first one's mission."""
     task = "babyai/goto-local"

@@ -44,7 +44,9 @@ def run_episodes(env: Any, policy: Policy, task: TaskSpec, jobs: Sequence[tuple[
     """Play the episodes `jobs` = [(seed, target)] on a vector env of at most len(jobs) envs.
 
     Returns one record per job, in job order: seed, target, return, length, success, terminated,
-    truncated (an episode cut at `max_steps` counts as truncated).
+    truncated (an episode cut at `max_steps` counts as truncated), and in a discrete task
+    `action_counts`, how often the policy chose each action (a policy stuck on one action shows
+    there: Pong's models play NOOP on every step, docs/generalist.md).
     """
     n = env.num_envs
     if n > len(jobs):
@@ -53,6 +55,8 @@ def run_episodes(env: Any, policy: Policy, task: TaskSpec, jobs: Sequence[tuple[
     current: list[tuple[int, tuple[int, float | None]] | None] = [queue.popleft() for _ in range(n)]
     records: list[dict[str, Any]] = [{} for _ in jobs]
     returns, lengths = np.zeros(n), np.zeros(n, dtype=np.int64)
+    discrete = task.action_space.kind == "discrete"
+    counts = np.zeros((n, task.action_space.n if discrete else 0), dtype=np.int64)
     timing = Timing()
 
     def start(envs: np.ndarray) -> Any:
@@ -77,6 +81,8 @@ def run_episodes(env: Any, policy: Policy, task: TaskSpec, jobs: Sequence[tuple[
         timing.env_steps += int(active.sum())
         returns += np.where(active, rewards, 0.0)
         lengths += active
+        if discrete:
+            np.add.at(counts, (np.flatnonzero(active), np.asarray(actions)[active]), 1)
         capped = lengths >= max_steps if max_steps is not None else np.zeros(n, dtype=bool)
         ended = active & (terminated | truncated | capped)
         for i in np.flatnonzero(ended):
@@ -84,8 +90,10 @@ def run_episodes(env: Any, policy: Policy, task: TaskSpec, jobs: Sequence[tuple[
             records[index] = {"seed": seed, "target": target, "return": float(returns[i]), "length": int(lengths[i]),
                               "success": success(task, returns[i]), "terminated": bool(terminated[i]),
                               "truncated": bool(truncated[i] or (capped[i] and not terminated[i]))}
+            if discrete:
+                records[index]["action_counts"] = counts[i].tolist()
             current[i] = queue.popleft() if queue else None
-            returns[i], lengths[i] = 0.0, 0
+            returns[i], lengths[i], counts[i] = 0.0, 0, 0
         restart = ended & np.asarray([job is not None for job in current])
         if restart.any():
             observations = start(restart)

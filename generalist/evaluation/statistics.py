@@ -87,4 +87,7 @@ def summarize(task: TaskSpec, episodes: Sequence[Mapping[str, Any]]) -> dict[str
             "success_rate": None if successes[0] is None else float(np.mean(successes)),
             "mean_length": float(np.mean([e["length"] for e in group])),
         }
+        if "action_counts" in group[0]:  # discrete tasks: the share of each action over the target's steps
+            counts = np.sum([e["action_counts"] for e in group], axis=0, dtype=np.float64)
+            per_target[str(target)]["action_share"] = [round(float(c), 4) for c in counts / counts.sum()]
     return {**per_target[str(targets[0])], "targets": per_target}
