@@ -282,6 +282,14 @@ def test_offline_metrics_equal_predictions_on_training_windows(task):
         assert 0 < changed.sum() < continuing.sum()
         assert metrics["action_repeat_rate"] == pytest.approx(float((continuing & repeats).sum() / continuing.sum()))
         assert metrics["changed_action_accuracy"] == pytest.approx(float(correct[changed].mean()))
+        logged_share = np.bincount(windows["actions"][:, -1], minlength=spec.action_space.n) / steps
+        majority = int(logged_share.argmax())
+        assert metrics["logged_action_share"] == pytest.approx(logged_share.tolist(), abs=1e-4)
+        assert metrics["majority_action_accuracy"] == pytest.approx(logged_share[majority])
+        assert metrics["changed_majority_action_accuracy"] == pytest.approx(
+            float((windows["actions"][:, -1][changed] == majority).mean()))
+        predicted_share = np.bincount(predicted.argmax(-1).numpy(), minlength=spec.action_space.n) / steps
+        assert metrics["predicted_action_share"] == pytest.approx(predicted_share.tolist(), abs=1e-4)
     else:
         assert "changed_action_accuracy" not in metrics
         assert metrics["action_mse"] == pytest.approx(float(((predicted - taken) ** 2).mean()), rel=1e-5)

@@ -22,12 +22,12 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
     (`first_step_...`: a decision with no history to copy from). `table` is a
     `generalist.data.EpisodeTable`.
 
-    Discrete actions also get the copycat check (Wen et al. 2020, "Fighting copycat agents"):
-    `action_repeat_rate`, the share of later steps whose logged action repeats the previous one
-    (the accuracy of a predictor that copies its last action), and `changed_action_accuracy`, the
-    accuracy on the steps where the logged action changes, where copying always fails. High
-    accuracy that matches the repeat rate, with a low changed-step accuracy, means the model
-    predicts from its action history rather than from what it observes.
+    Discrete actions also get the copycat check (`_copycat_check`; Wen et al. 2020, "Fighting
+    Copycat Agents in Behavioral Cloning from Observation Histories"): the accuracies of the two
+    shortcuts a model may take, copying its last action and always playing the most common one,
+    and its accuracy on the steps where the logged action changes, where copying always fails.
+    An accuracy at a shortcut's, with a changed-step accuracy at the majority action's, means the
+    model decides from its history or its prior, not from what it observes.
 
     `shown_missions` (BabyAI) replaces the mission the model reads in the episodes it names, all
     else logged as it was: how much the accuracy falls says how much the decisions read the
@@ -51,8 +51,10 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
     active = np.ones(n, dtype=bool)
     use_cache = model.supports_perception_cache if use_cache is None else use_cache
     state = rollout.initial_state(model, card.name, n, [episode_return[e] for e in slot], use_cache, precision)
-    total, first, steps = 0.0, 0.0, 0
-    later, repeated, changed_correct = 0, 0, 0.0
+    scored: list[np.ndarray] = []  # per evaluated step: its score, logged and predicted action, t
+    logged_steps: list[np.ndarray] = []
+    predicted_steps: list[np.ndarray] = []
+    step_index: list[np.ndarray] = []
     while active.any():
         observations = {c: column.take(column.offsets[slot] + t) for c, column in columns.items()}
         observations.update({c: [values[e] for e in slot] for c, values in constant.items()})
@@ -62,16 +64,13 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
         state = rollout.set_last_actions(state, taken)
         if card.action_space.kind == "discrete":
             scores = (predicted == taken).astype(np.float64)
-            continuing = active & (t > 0)
-            repeats = taken == logged.take(logged.offsets[slot] + np.maximum(t - 1, 0))
-            later += int(continuing.sum())
-            repeated += int((continuing & repeats).sum())
-            changed_correct += float(scores[continuing & ~repeats].sum())
+            previous = logged.take(logged.offsets[slot] + np.maximum(t - 1, 0))
+            logged_steps.append(np.stack([taken, previous], axis=-1)[active])
+            predicted_steps.append(np.asarray(predicted)[active])
         else:
             scores = ((predicted - taken) ** 2).mean(axis=-1)
-        total += float(scores[active].sum())
-        first += float(scores[active & (t == 0)].sum())
-        steps += int(active.sum())
+        scored.append(scores[active])
+        step_index.append(t[active].copy())
         t += active
         for i in np.flatnonzero(active & (t == lengths[slot])):
             if queue:
@@ -79,10 +78,34 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
                 state = rollout.reset(state, [i], episode_return[slot[i]])
             else:  # nothing left for this slot: it replays its last step, outside the metric
                 active[i], t[i] = False, t[i] - 1
+    scores, t = np.concatenate(scored), np.concatenate(step_index)
     metric = "action_accuracy" if card.action_space.kind == "discrete" else "action_mse"
-    metrics = {"episodes": len(episodes), "steps": steps, metric: total / steps, f"first_step_{metric}": first / len(episodes)}
+    metrics = {"episodes": len(episodes), "steps": len(scores), metric: float(scores.mean()),
+               f"first_step_{metric}": float(scores[t == 0].mean())}
     if card.action_space.kind == "discrete":
-        changed = later - repeated
-        metrics["action_repeat_rate"] = repeated / later if later else None
-        metrics["changed_action_accuracy"] = changed_correct / changed if changed else None
+        metrics.update(_copycat_check(card.action_space.n, scores, np.concatenate(logged_steps),
+                                      np.concatenate(predicted_steps), t))
     return metrics
+
+
+def _copycat_check(n: int, correct: np.ndarray, logged: np.ndarray, predicted: np.ndarray,
+                   t: np.ndarray) -> dict[str, Any]:
+    """The copycat check over the evaluated steps of a discrete task (`logged`: [steps, 2], each
+    step's logged action and the previous step's): the two predictors a model may collapse to,
+    copying the last action (`action_repeat_rate`, its accuracy over the steps with a previous
+    step) and always playing the most common logged action (`majority_action_accuracy`), the
+    model's accuracy where the logged action changes beside the majority action's there, and the
+    shares of each action logged and predicted."""
+    continuing = t > 0
+    repeats = logged[:, 0] == logged[:, 1]
+    changed = continuing & ~repeats
+    logged_share = np.bincount(logged[:, 0], minlength=n) / len(logged)
+    majority = int(logged_share.argmax())
+    def rate(mask: np.ndarray, values: np.ndarray) -> float | None:
+        return float(values[mask].mean()) if mask.any() else None
+    return {"action_repeat_rate": rate(continuing, repeats),
+            "majority_action_accuracy": float(logged_share[majority]),
+            "changed_action_accuracy": rate(changed, correct),
+            "changed_majority_action_accuracy": rate(changed, logged[:, 0] == majority),
+            "logged_action_share": [round(float(v), 4) for v in logged_share],
+            "predicted_action_share": [round(float(v), 4) for v in np.bincount(predicted, minlength=n) / len(predicted)]}

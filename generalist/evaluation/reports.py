@@ -51,12 +51,15 @@ def markdown_report(results: Mapping[str, Mapping[str, Any]], domains: Mapping[s
     offline = {t: r["offline"] for t, r in done.items() if r.get("offline")}
     if offline:
         lines += ["", "## Offline action metrics (held-out episodes)", "",
-                  "| task | dataset | episodes | steps | accuracy | accuracy where the action changes | "
-                  "repeat rate (copying's accuracy) | MSE |", "|---|---|---|---|---|---|---|---|"]
+                  "| task | dataset | episodes | steps | accuracy | copying's accuracy | the most common action's | "
+                  "accuracy where the action changes (the most common action's) | MSE |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for task, row in offline.items():
+            changed = (f"{_fmt(row['changed_action_accuracy'])} ({_fmt(row['changed_majority_action_accuracy'])})"
+                       if row.get("changed_action_accuracy") is not None else "")
             lines.append(f"| {task} | {row['quality']} | {row['episodes']} | {row['steps']} | "
-                         f"{_fmt(row.get('action_accuracy'))} | {_fmt(row.get('changed_action_accuracy'))} | "
-                         f"{_fmt(row.get('action_repeat_rate'))} | {_fmt(row.get('action_mse'))} |")
+                         f"{_fmt(row.get('action_accuracy'))} | {_fmt(row.get('action_repeat_rate'))} | "
+                         f"{_fmt(row.get('majority_action_accuracy'))} | {changed} | {_fmt(row.get('action_mse'))} |")
     failed = {t: r for t, r in results.items() if r["status"] != "done"}
     if failed:
         lines += ["", "## Failed", ""] + [f"- {t}: {r['error'].strip().splitlines()[-1]}" for t, r in failed.items()]
