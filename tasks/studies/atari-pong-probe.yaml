@@ -1,13 +1,13 @@
 name: atari-pong-probe
 description: >
   Why no Atari model learns (issue 12, docs/generalist.md): Pong alone on the scripted expert's
-  data, the generalist recipe cut to Pong. The expert repeats its last action on 96% of the
-  steps and plays NOOP on 90% of them, and the generalist's models play NOOP on every step
-  (the offline metrics' copycat check: accuracy 0.96 with 0.34 where the action changes). One
-  change at a time against the 1,000-step `pdit` (the generalist study's `pdit-pong` again, on the
-  same data): no action history to copy (K = 1), the loss weighted to the steps where the
-  action changes (`model.action_change_weight`, the keyframe remedy), and more steps.
-  The harness, 10 episodes on the card's seeds (the card's count), first target, greedy, last
+  data, the generalist recipe cut to Pong. The expert plays NOOP on 90% of its steps and repeats
+  its last action on 89%; every generalist model plays NOOP on every step. One change at a time:
+  no action history to copy (K = 1, against the generalist study's 1,000-step `pdit-pong`),
+  larger patches (4 of 42x42 pixels a frame), more steps, and the loss weighted to the steps
+  where the action changes (`model.action_change_weight`, the keyframe remedy for copying; not
+  run yet: a K = 8 Pong step costs 1.8 s in fp32 here, 30 minutes per 1,000 steps). The
+  harness, 10 episodes on the card's seeds (the card's count), first target, greedy, last
   checkpoint.
 recipe: generalist
 overrides: ["mixture={atari/pong: 1.0}"]
@@ -18,7 +18,11 @@ evaluation:
   episodes: 10
 table: {kind: scores}
 runs:
-  pdit: {overrides: [training.steps=1000], seeds: [0]}
   pdit-k1-3000-steps: {overrides: [model.context_length=1, training.steps=3000], seeds: [0]}
+  # the tokenization lever (fewer, larger tokens helped MuJoCo and BabyAI): 4 patches of 42x42 a frame
+  pdit-k1-patch42-3000-steps: {overrides: [model.context_length=1, tokenizer.patch_size=42, training.steps=3000], seeds: [0]}
+  # the steps lever on the cheapest network that must read the frame (no history): 12.5 passes over the training episodes
+  pdit-k1-patch42-20000-steps: {overrides: [model.context_length=1, tokenizer.patch_size=42, training.steps=20000], seeds: [0]}
+  # the keyframe weighting against the generalist study's `pdit-pong` (this row again, on the same data)
+  pdit: {overrides: [training.steps=1000], seeds: [0]}
   pdit-change10: {overrides: [training.steps=1000, model.action_change_weight=10], seeds: [0]}
-  pdit-4000-steps: {overrides: [training.steps=4000], seeds: [0]}
