@@ -268,7 +268,7 @@ class PDiTConfig(PretrainedConfig):
         action_change_weight: beyond the paper: the loss weight, in discrete tasks, of a step whose
             logged action differs from the previous step's in the window (others weigh 1; a
             window's first step has no previous step in it and weighs 1). A behaviour policy that
-            repeats its action on most steps (Pong's expert: 96%) lets a model with action
+            repeats its action on most steps (Pong's expert: 87%) lets a model with action
             history reach its accuracy by copying (the copycat check of docs/evaluation.md);
             weighting the changes is the keyframe remedy (Wen et al. 2021, "Keyframe-Focused
             Visual Imitation Learning"). 1 is the plain cross-entropy; needs K >= 2.

@@ -51,7 +51,9 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
     active = np.ones(n, dtype=bool)
     use_cache = model.supports_perception_cache if use_cache is None else use_cache
     state = rollout.initial_state(model, card.name, n, [episode_return[e] for e in slot], use_cache, precision)
-    scored: list[np.ndarray] = []  # per evaluated step: its score, logged and predicted action, t
+    # per loop step, over the slots still in the metric: scores, the logged action beside the
+    # previous step's, the predicted action, and the step's index in its episode
+    scored: list[np.ndarray] = []
     logged_steps: list[np.ndarray] = []
     predicted_steps: list[np.ndarray] = []
     step_index: list[np.ndarray] = []
