@@ -5,8 +5,8 @@ description: >
   its last action on 89%; every generalist model plays NOOP on every step. One change at a time:
   no action history to copy (K = 1, against the generalist study's 1,000-step `pdit-pong`),
   larger patches (4 of 42x42 pixels a frame), more steps, and the loss weighted to the steps
-  where the action changes (`model.action_change_weight`, the keyframe remedy for copying; not
-  run yet: a K = 8 Pong step costs 1.8 s in fp32 here, 30 minutes per 1,000 steps). The
+  where the action changes (`model.action_change_weight`, the keyframe remedy for copying; a
+  K = 8 Pong step costs 1.8 s in fp32 here, 30 minutes per 1,000 steps). The
   harness, 10 episodes on the card's seeds (the card's count), first target, greedy, last
   checkpoint.
 recipe: generalist
