@@ -357,8 +357,7 @@ def test_action_change_weight_weighs_the_steps_whose_action_changes(tokenizer):
     weights = torch.tensor([[0.0, 1.0, 1.0, 5.0], [1.0, 1.0, 5.0, 1.0]])
     torch.testing.assert_close(out.task_losses[task], (weights * steps).sum() / weights.sum())
     assert not torch.allclose(out.task_losses[task], base.task_losses[task])
-    for other in ("mujoco/hopper",):
-        torch.testing.assert_close(out.task_losses[other], base.task_losses[other])
+    torch.testing.assert_close(out.task_losses["mujoco/hopper"], base.task_losses["mujoco/hopper"])
 
 
 def test_action_change_weight_needs_a_previous_step_in_the_window(tokenizer):
