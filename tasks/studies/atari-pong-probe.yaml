@@ -26,3 +26,7 @@ runs:
   # the keyframe weighting against the generalist study's `pdit-pong` (this row again, on the same data)
   pdit: {overrides: [training.steps=1000], seeds: [0]}
   pdit-change10: {overrides: [training.steps=1000, model.action_change_weight=10], seeds: [0]}
+  # the steps lever on the first model that presses (its loss still falls at 1,000 steps)
+  pdit-change10-3000-steps: {overrides: [training.steps=3000, model.action_change_weight=10], seeds: [0]}
+  # the keyframe weighting with the cheap tokens (4 patches of 42x42 a frame), long enough to converge
+  pdit-patch42-change10-3000-steps: {overrides: [tokenizer.patch_size=42, training.steps=3000, model.action_change_weight=10], seeds: [0]}
