@@ -30,3 +30,5 @@ runs:
   pdit-change10-3000-steps: {overrides: [training.steps=3000, model.action_change_weight=10], seeds: [0]}
   # the keyframe weighting with the cheap tokens (4 patches of 42x42 a frame), long enough to converge
   pdit-patch42-change10-3000-steps: {overrides: [tokenizer.patch_size=42, training.steps=3000, model.action_change_weight=10], seeds: [0]}
+  # the steps lever on the cheap model that presses (its loss still falls at 3,000 steps): 12.5 passes over the training episodes
+  pdit-patch42-change10-20000-steps: {overrides: [tokenizer.patch_size=42, training.steps=20000, model.action_change_weight=10], seeds: [0]}
