@@ -19,3 +19,5 @@ table: {kind: scores}
 runs:
   pdit-change10: {overrides: [training.steps=1000, model.action_change_weight=10], seeds: [0]}
   pdit-patch42-change10-3000-steps: {overrides: [tokenizer.patch_size=42, training.steps=3000, model.action_change_weight=10], seeds: [0]}
+  # the steps lever on the cheap model (its loss still falls at 3,000 steps)
+  pdit-patch42-change10-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000, model.action_change_weight=10], seeds: [0]}
