@@ -22,3 +22,5 @@ runs:
   # the steps lever on the cheap model (its loss still falls at 3,000 steps)
   pdit-patch42-change10-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000, model.action_change_weight=10], seeds: [0]}
   pdit-patch42-change10-20000-steps: {overrides: [tokenizer.patch_size=42, training.steps=20000, model.action_change_weight=10], seeds: [0]}
+  # the control: the same network and steps, unweighted
+  pdit-patch42-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000], seeds: [0]}
