@@ -34,6 +34,7 @@ import numpy as np
 import torch
 import yaml
 from accelerate import Accelerator, DistributedDataParallelKwargs
+from accelerate.state import AcceleratorState
 from accelerate.utils import set_seed
 from tqdm.auto import tqdm
 
@@ -72,6 +73,10 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
         torch.set_num_threads(int(run["threads"]))
     on_cpu = bool(run["cpu"]) or not torch.cuda.is_available()
     precision = resolve_mixed_precision(run["mixed_precision"], "cpu" if on_cpu else "cuda")
+    # Accelerate keeps one process-wide AcceleratorState and refuses a second Accelerator with
+    # another precision; a study (or a test session) trains many recipes in one process, so each
+    # training starts from a fresh one. The process group (PartialState) is kept.
+    AcceleratorState._reset_state(reset_partial_state=False)
     accelerator = Accelerator(
         cpu=on_cpu,
         gradient_accumulation_steps=run["grad_accum"],

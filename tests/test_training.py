@@ -168,3 +168,12 @@ def test_training_records_the_precision_it_ran_in(home, tmp_path):
     train(load_recipe("quickstart", recipe_overrides(out, 2, **{"training.mixed_precision": "auto"})))
     record = json.loads((out / "ranks" / "rank-0.json").read_text())
     assert record["mixed_precision"] == resolve_mixed_precision("auto", "cpu")
+
+
+def test_one_process_trains_recipes_of_either_precision_in_turn(home, tmp_path):
+    """A study trains its runs in one process; Accelerate's process-wide state must not pin the
+    first run's precision (on a bf16 CPU, `auto` after an fp32 run failed this way)."""
+    for i, precision in enumerate(("fp32", "bf16", "fp32")):
+        out = tmp_path / f"run{i}-{precision}"
+        train(load_recipe("quickstart", recipe_overrides(out, 2, **{"training.mixed_precision": precision})))
+        assert json.loads((out / "ranks" / "rank-0.json").read_text())["mixed_precision"] == precision
