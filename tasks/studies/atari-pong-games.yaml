@@ -2,7 +2,7 @@ name: atari-pong-games
 description: >
   The data lever for Pong (issue 12, docs/generalist.md): the Pong probe's models with the
   keyframe weighting press at the wrong times after 8 training games; here the same expert
-  (seed 0) gives four times the steps (about 36 games) and the probe's cheapest pressing model,
+  (seed 0) gives four times the steps (34 games) and the probe's cheapest pressing model,
   4 patches of 42x42 pixels a frame with the steps where the action changes weighing 10, trains
   the same number of steps. The harness, 10 episodes on the card's seeds (the card's count),
   first target, greedy, last checkpoint. Needs its own GENERALIST_HOME beside the probe's (the
