@@ -20,7 +20,8 @@ runs:
   pdit-change10: {overrides: [training.steps=1000, model.action_change_weight=10], seeds: [0]}
   pdit-patch42-change10-3000-steps: {overrides: [tokenizer.patch_size=42, training.steps=3000, model.action_change_weight=10], seeds: [0]}
   # the steps lever on the cheap model (its loss still falls at 3,000 steps)
-  pdit-patch42-change10-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000, model.action_change_weight=10], seeds: [0]}
+  pdit-patch42-change10-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000, model.action_change_weight=10], seeds: [0, 1]}
   pdit-patch42-change10-20000-steps: {overrides: [tokenizer.patch_size=42, training.steps=20000, model.action_change_weight=10], seeds: [0]}
-  # the control: the same network and steps, unweighted
-  pdit-patch42-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000], seeds: [0]}
+  # the control: the same network and steps, unweighted (a second seed of each: one seed's
+  # intervals overlap)
+  pdit-patch42-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000], seeds: [0, 1]}
