@@ -279,21 +279,6 @@ def evaluation_curve(out: Path) -> list[dict[str, Any]]:
             for row in _metrics(out) if any(key.startswith("eval/") for key in row)]
 
 
-def _timed_training(recipe: dict[str, Any]) -> tuple[Path, float, int]:
-    """Train (or resume) and add this piece's wall time to `<run>/timing.json`; returns the model
-    directory, the total wall seconds over all pieces, and the number of pieces."""
-    from .training import train
-
-    out = Path(recipe["output_dir"])
-    timing_path = out / "timing.json"
-    begin = time.perf_counter()
-    model_dir = train(recipe)
-    pieces = json.loads(timing_path.read_text(encoding="utf-8"))["pieces"] if timing_path.is_file() else []
-    pieces.append(round(time.perf_counter() - begin, 1))
-    atomic_write_text(timing_path, json.dumps({"pieces": pieces}) + "\n")
-    return model_dir, float(sum(pieces)), len(pieces)
-
-
 def _evaluate(study: Study, model_dir: Path, out: Path, name: str) -> dict[str, Any]:
     """The harness on every evaluation task the model has a head for (a single-task run of a
     multi-task study is evaluated on its own task); per task its summary and number of successes."""
@@ -325,16 +310,17 @@ def run_one(study: Study, run: RunSpec, seed: int, runs_dir: str | Path, results
     training-loss study); writes and returns its summary."""
     from .precision import cpu_name
     from .recipes import load_recipe
+    from .training import train, training_time
 
     out = Path(runs_dir) / study.name / run_id(run, seed)
     overrides = [*study.overrides, *run.overrides, f"training.seed={seed}", f"output_dir={out}"]
     recipe = load_recipe(study.recipe, overrides)
-    model_dir, wall, pieces = _timed_training(recipe)
-    steps = recipe["training"]["steps"]
+    model_dir = train(recipe)
+    steps, timing = recipe["training"]["steps"], training_time(out)
     summary = {
         "study": study.name, "run": run.name, "seed": seed, "overrides": list(run.overrides),
         "recipe": recipe, "data": data,
-        "training": {"steps": steps, "wall_seconds": round(wall, 1), "pieces": pieces,
+        "training": {"steps": steps, "wall_seconds": timing["train_seconds"], "pieces": timing["pieces"],
                      "mixed_precision": json.loads((out / "ranks" / "rank-0.json").read_text())["mixed_precision"],
                      "cpu": cpu_name(),
                      "loss_curve": loss_curve(out, steps),
@@ -416,7 +402,10 @@ def final_loss_cell(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def _minutes(rows: Sequence[dict[str, Any]]) -> str:
-    return f"{sum(r['training']['wall_seconds'] for r in rows) / len(rows) / 60:.0f} min"
+    """Mean training wall time per seed; unknown when a run resumed a checkpoint written before
+    `training.TrainingClock` kept it."""
+    seconds = [r["training"]["wall_seconds"] for r in rows]
+    return "unknown" if None in seconds else f"{sum(seconds) / len(seconds) / 60:.0f} min"
 
 
 def render_loss_table(results: dict[str, list[dict[str, Any]]]) -> str:

@@ -103,12 +103,13 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     scheduler = make_scheduler(optimizer, opt, run["steps"])
     model, optimizer, scheduler = accelerator.prepare(model, optimizer, scheduler)
 
-    start_step, best_score = 0, -math.inf
+    start_step, best_score, clock = 0, -math.inf, TrainingClock(0.0, 1)
     if resume_from is not None:
         accelerator.load_state(str(resume_from / "accelerate"))
         state = json.loads((resume_from / "trainer_state.json").read_text())
         start_step = state["step"]
         best_score = -math.inf if state["best_score"] is None else state["best_score"]
+        clock = TrainingClock.resumed(state)
         accelerator.print(f"resumed from {resume_from} at step {start_step}")
         if changes:
             apply_optimizer_settings(optimizer, scheduler, opt)
@@ -137,6 +138,7 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     progress = tqdm(range(start_step, run["steps"]), initial=start_step, total=run["steps"],
                     disable=not accelerator.is_main_process, desc="train")
     tick, samples = time.perf_counter(), 0
+    clock.start()
     for step in progress:
         task_losses: dict[str, list[float]] = {}
         for _ in range(run["grad_accum"]):
@@ -170,7 +172,8 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
         if done % recipe["checkpoint"]["every"] == 0 or done == run["steps"] or score is not None:
             is_best = score is not None and score > best_score
             best_score = score if is_best else best_score
-            save_checkpoint(accelerator, model, out, done, best_score, recipe["checkpoint"]["keep_last"], is_best)
+            save_checkpoint(accelerator, model, out, done, best_score, recipe["checkpoint"]["keep_last"], is_best,
+                            clock.state())
 
     final = out / "model"
     results = None
@@ -367,6 +370,38 @@ def apply_optimizer_settings(optimizer: torch.optim.Optimizer, scheduler: Any, o
     inner._last_lr = [group["lr"] for group in groups]
 
 
+class TrainingClock:
+    """The training loop's wall time summed over the pieces of a run, and how many pieces wrote a
+    checkpoint, kept in each checkpoint's trainer_state.json. A piece that is killed (a session's
+    end, a full disk) counts up to its last checkpoint: the steps after it are redone, and the
+    redoing piece counts them. A resumed checkpoint written before this record existed makes both
+    unknown (None) rather than undercounted."""
+
+    def __init__(self, seconds_before: float | None, piece: int | None) -> None:
+        self.seconds_before, self.piece, self.began = seconds_before, piece, time.perf_counter()
+
+    @classmethod
+    def resumed(cls, state: dict[str, Any]) -> TrainingClock:
+        if state.get("train_seconds") is None or state.get("pieces") is None:
+            return cls(None, None)
+        return cls(float(state["train_seconds"]), int(state["pieces"]) + 1)
+
+    def start(self) -> None:
+        self.began = time.perf_counter()
+
+    def state(self) -> dict[str, Any]:
+        seconds = None if self.seconds_before is None else round(self.seconds_before + time.perf_counter() - self.began, 1)
+        return {"train_seconds": seconds, "pieces": self.piece}
+
+
+def training_time(out: Path) -> dict[str, Any]:
+    """`{"train_seconds", "pieces"}` of the run in `out`, from its newest checkpoint (see
+    `TrainingClock`); a run without checkpoints has neither."""
+    latest = latest_checkpoint(out)
+    state = json.loads((latest / "trainer_state.json").read_text()) if latest else {}
+    return {"train_seconds": state.get("train_seconds"), "pieces": state.get("pieces")}
+
+
 def latest_checkpoint(out: Path) -> Path | None:
     """The newest complete checkpoint under out/checkpoints (incomplete ones never get a name)."""
     found = sorted((out / "checkpoints").glob(f"{CHECKPOINT_PREFIX}*")) if (out / "checkpoints").is_dir() else []
@@ -374,9 +409,10 @@ def latest_checkpoint(out: Path) -> Path | None:
 
 
 def save_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path, step: int, best_score: float,
-                    keep_last: int, is_best: bool) -> None:
-    """out/checkpoints/step-N/{model/ (HF format), accelerate/ (resume state), trainer_state.json},
-    written into a staging directory every rank shares, then renamed into place.
+                    keep_last: int, is_best: bool, timing: dict[str, Any]) -> None:
+    """out/checkpoints/step-N/{model/ (HF format), accelerate/ (resume state), trainer_state.json
+    (the step, the best score and `TrainingClock.state()`'s `timing`)}, written into a staging
+    directory every rank shares, then renamed into place.
 
     If writing fails (a full disk most often), the staging directory is removed, so the failure
     leaves no debris on the full disk, and the last complete checkpoint stays the one a rerun
@@ -385,7 +421,8 @@ def save_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path,
     staging = path.with_name(f".{path.name}.staging")
     try:
         with explain_disk_full(f"checkpoint {path.name} (the last complete one is kept for resuming)", path.parent):
-            _write_checkpoint(accelerator, model, out, path, staging, step, best_score, is_best)
+            _write_checkpoint(accelerator, model, out, path, staging, {"step": step, "best_score": best_score, **timing},
+                              is_best)
     except BaseException:
         if accelerator.is_main_process:
             shutil.rmtree(staging, ignore_errors=True)
@@ -397,7 +434,7 @@ def save_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path,
 
 
 def _write_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path, path: Path, staging: Path,
-                      step: int, best_score: float, is_best: bool) -> None:
+                      state: dict[str, Any], is_best: bool) -> None:
     if accelerator.is_main_process:
         shutil.rmtree(staging, ignore_errors=True)
         staging.mkdir(parents=True)
@@ -408,7 +445,8 @@ def _write_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Pat
         with atomic_directory(path, staging=staging) as target:
             unwrapped: PDiTForMultiTask = accelerator.unwrap_model(model)
             unwrapped.save_pretrained(target / "model")
-            state = {"step": step, "best_score": best_score if math.isfinite(best_score) else None}
+            score = state["best_score"]
+            state = {**state, "best_score": score if math.isfinite(score) else None}
             atomic_write_text(target / "trainer_state.json", json.dumps(state))
         if is_best:
             with atomic_directory(out / "best") as best:

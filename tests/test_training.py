@@ -15,7 +15,7 @@ import torch
 from generalist import PDiTForMultiTask
 from generalist.data import WindowCollator, WindowSampler, load_episodes
 from generalist.recipes import dataset_quality, load_recipe
-from generalist.training import train
+from generalist.training import train, training_time
 
 from conftest import DOMAIN_TASKS
 
@@ -78,8 +78,13 @@ def test_resume_after_sigkill_continues_with_the_same_losses(home, tmp_path):
     process.send_signal(signal.SIGKILL)
     process.wait()
     assert not (killed / "model").exists(), "the run finished before it could be killed"
+    before = training_time(killed)
+    assert before["pieces"] == 1 and before["train_seconds"] > 0
 
     train(load_recipe("quickstart", recipe_overrides(killed, steps)))
+    after = training_time(killed)  # the killed piece's time up to its last checkpoint, and this one's
+    assert after["pieces"] == 2 and after["train_seconds"] > before["train_seconds"]
+    assert training_time(reference)["pieces"] == 1
     ours, theirs = metrics(killed), metrics(reference)
     assert sorted(ours) == list(range(1, steps + 1))
     for step in range(1, steps + 1):
