@@ -18,3 +18,5 @@ evaluation:
 table: {kind: scores}
 runs:
   pdit-patch42-change10-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000, model.action_change_weight=10], seeds: [0]}
+  # with four times the data, do twice the steps still fit the games better and play no better?
+  pdit-patch42-change10-20000-steps: {overrides: [tokenizer.patch_size=42, training.steps=20000, model.action_change_weight=10], seeds: [0]}
