@@ -138,7 +138,6 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     progress = tqdm(range(start_step, run["steps"]), initial=start_step, total=run["steps"],
                     disable=not accelerator.is_main_process, desc="train")
     tick, samples = time.perf_counter(), 0
-    clock.start()
     for step in progress:
         task_losses: dict[str, list[float]] = {}
         for _ in range(run["grad_accum"]):
@@ -371,8 +370,8 @@ def apply_optimizer_settings(optimizer: torch.optim.Optimizer, scheduler: Any, o
 
 
 class TrainingClock:
-    """The training loop's wall time summed over the pieces of a run, and how many pieces wrote a
-    checkpoint, kept in each checkpoint's trainer_state.json. A piece that is killed (a session's
+    """The training's wall time (the loop and its setup) summed over the pieces of a run, and how
+    many pieces wrote a checkpoint, kept in each checkpoint's trainer_state.json. A piece that is killed (a session's
     end, a full disk) counts up to its last checkpoint: the steps after it are redone, and the
     redoing piece counts them. A resumed checkpoint written before this record existed makes both
     unknown (None) rather than undercounted."""
@@ -385,9 +384,6 @@ class TrainingClock:
         if state.get("train_seconds") is None or state.get("pieces") is None:
             return cls(None, None)
         return cls(float(state["train_seconds"]), int(state["pieces"]) + 1)
-
-    def start(self) -> None:
-        self.began = time.perf_counter()
 
     def state(self) -> dict[str, Any]:
         seconds = None if self.seconds_before is None else round(self.seconds_before + time.perf_counter() - self.began, 1)
@@ -421,8 +417,8 @@ def save_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path,
     staging = path.with_name(f".{path.name}.staging")
     try:
         with explain_disk_full(f"checkpoint {path.name} (the last complete one is kept for resuming)", path.parent):
-            _write_checkpoint(accelerator, model, out, path, staging, {"step": step, "best_score": best_score, **timing},
-                              is_best)
+            state = {"step": step, "best_score": best_score if math.isfinite(best_score) else None, **timing}
+            _write_checkpoint(accelerator, model, out, path, staging, state, is_best)
     except BaseException:
         if accelerator.is_main_process:
             shutil.rmtree(staging, ignore_errors=True)
@@ -445,8 +441,6 @@ def _write_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Pat
         with atomic_directory(path, staging=staging) as target:
             unwrapped: PDiTForMultiTask = accelerator.unwrap_model(model)
             unwrapped.save_pretrained(target / "model")
-            score = state["best_score"]
-            state = {**state, "best_score": score if math.isfinite(score) else None}
             atomic_write_text(target / "trainer_state.json", json.dumps(state))
         if is_best:
             with atomic_directory(out / "best") as best:
