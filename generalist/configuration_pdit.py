@@ -170,6 +170,7 @@ FIELDS: dict[str, Callable[[Any], str | None]] = {
     "observation_shortcut_gate": checks.boolean,
     "task_loss_weights": checks.optional(checks.mapping_of(checks.number(0.0))),
     "action_change_weight": checks.number(0.0),
+    "action_balance": checks.number(0.0, 1.0),
 }
 
 #: Keyword arguments PretrainedConfig itself handles (or that older transformers releases wrote into
@@ -272,6 +273,14 @@ class PDiTConfig(PretrainedConfig):
             history reach its accuracy by copying (the copycat check of docs/evaluation.md);
             weighting the changes is the keyframe remedy (Wen et al. 2021, "Keyframe-Focused
             Visual Imitation Learning"). 1 is the plain cross-entropy; needs K >= 2.
+        action_balance: beyond the paper: in discrete tasks, each step's loss weight is also
+            multiplied by n_a ** -action_balance, where n_a counts the micro-batch's valid steps
+            whose logged action is the step's own. A behaviour policy that takes one action on a
+            handful of steps (Breakout's expert serves with FIRE on about 1 step in 450) leaves
+            that action below the argmax wherever it is due; 0 is the plain cross-entropy, 1
+            gives every action in the micro-batch the same total weight (the inverse-frequency
+            class weighting of long-tailed classification). Combines with action_change_weight by
+            multiplying.
     """
 
     model_type = "pdit"
@@ -298,6 +307,7 @@ class PDiTConfig(PretrainedConfig):
         observation_shortcut_gate: bool = False,
         task_loss_weights: dict[str, float] | None = None,
         action_change_weight: float = 1.0,
+        action_balance: float = 0.0,
         **kwargs: Any,
     ) -> None:
         check_fields({k: v for k, v in locals().items() if k in FIELDS})
@@ -325,6 +335,7 @@ class PDiTConfig(PretrainedConfig):
         self.observation_shortcut_gate = observation_shortcut_gate
         self.task_loss_weights = dict(task_loss_weights or {})
         self.action_change_weight = action_change_weight
+        self.action_balance = action_balance
         super().__init__(**kwargs)
         self._check()
 

@@ -788,17 +788,26 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
     def _task_loss(self, part: TaskRows, prediction: Tensor) -> Tensor:
         valid = part.attention_mask.bool()
         if part.task.discrete:
-            actions = part.actions.long()
-            if self.config.action_change_weight == 1.0:
-                return F.cross_entropy(prediction[valid], actions[valid])
-            # keyframe weighting (PDiTConfig.action_change_weight): steps whose action changes
-            changed = torch.zeros_like(valid)
-            changed[:, 1:] = valid[:, :-1] & (actions[:, 1:] != actions[:, :-1])
-            weights = torch.where(changed, self.config.action_change_weight, 1.0)[valid]
-            losses = F.cross_entropy(prediction[valid], actions[valid], reduction="none")
-            return (weights * losses).sum() / weights.sum()
+            return self._discrete_loss(valid, part.actions.long(), prediction)
         target = self._action_input(part.task, part.actions)
         return F.mse_loss(self._action_input(part.task, prediction)[valid], target[valid])
+
+    def _discrete_loss(self, valid: Tensor, actions: Tensor, logits: Tensor) -> Tensor:
+        """Cross-entropy over the valid steps, weighted by the two options beyond the paper:
+        action_change_weight (keyframes) and action_balance (rare actions); both off is the plain mean."""
+        targets = actions[valid]
+        if self.config.action_change_weight == 1.0 and self.config.action_balance == 0.0:
+            return F.cross_entropy(logits[valid], targets)
+        losses = F.cross_entropy(logits[valid], targets, reduction="none")
+        weights = torch.ones_like(losses)
+        if self.config.action_change_weight != 1.0:
+            changed = torch.zeros_like(valid)
+            changed[:, 1:] = valid[:, :-1] & (actions[:, 1:] != actions[:, :-1])
+            weights = torch.where(changed[valid], self.config.action_change_weight, weights)
+        if self.config.action_balance != 0.0:
+            counts = torch.bincount(targets, minlength=logits.shape[-1]).to(losses.dtype)
+            weights = weights * counts[targets] ** -self.config.action_balance
+        return (weights * losses).sum() / weights.sum()
 
 
 # Registered when this module loads, so `AutoModel.from_pretrained(dir)` finds PDiT once generalist is

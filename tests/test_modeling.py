@@ -360,6 +360,32 @@ def test_action_change_weight_weighs_the_steps_whose_action_changes(tokenizer):
     torch.testing.assert_close(out.task_losses["mujoco/hopper"], base.task_losses["mujoco/hopper"])
 
 
+def test_action_balance_divides_each_step_by_its_actions_count(tokenizer):
+    """The rare-action weighting: each valid step of a discrete task also weighs n_a ** -beta,
+    n_a the count of the micro-batch's valid steps with its action, on top of the keyframe weight;
+    continuous tasks keep their plain loss."""
+    batch = mixed_batch(tokenizer, b=2, K=K)
+    task = "atari/pong"
+    batch[task]["actions"] = torch.tensor([[0, 3, 3, 2], [2, 2, 0, 0]])  # window 0's step 0 is padding
+    plain = tiny(tokenizer)
+    balanced = tiny(tokenizer, action_change_weight=5.0, action_balance=0.5)
+    balanced.load_state_dict(plain.state_dict())
+    with torch.no_grad():
+        base, out = plain(clone(batch)), balanced(clone(batch))
+    logits = out.predictions[task]
+    steps = torch.nn.functional.cross_entropy(logits.reshape(-1, 6), batch[task]["actions"].reshape(-1),
+                                              reduction="none").view(2, K)
+    # valid actions: 3 3 2 | 2 2 0 0, so action 0 is counted 2 times, 2 three times, 3 two times
+    counts = torch.tensor([[1.0, 2.0, 2.0, 3.0], [3.0, 3.0, 2.0, 2.0]])
+    change = torch.tensor([[0.0, 1.0, 1.0, 5.0], [1.0, 1.0, 5.0, 1.0]])
+    weights = change * counts ** -0.5
+    torch.testing.assert_close(out.task_losses[task], (weights * steps).sum() / weights.sum())
+    assert not torch.allclose(out.task_losses[task], base.task_losses[task])
+    torch.testing.assert_close(out.task_losses["mujoco/hopper"], base.task_losses["mujoco/hopper"])
+    with pytest.raises(ValueError, match="action_balance"):
+        tiny(tokenizer, action_balance=1.5)
+
+
 def test_action_change_weight_needs_a_previous_step_in_the_window(tokenizer):
     with pytest.raises(ValueError, match="action_change_weight=5.0.*context_length=1"):
         tiny(tokenizer, action_change_weight=5.0, context_length=1)

@@ -17,6 +17,8 @@ evaluation:
   episodes: 10
 table: {kind: scores}
 runs:
-  pdit-patch42-change10-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000, model.action_change_weight=10], seeds: [0]}
+  pdit-patch42-change10-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000, model.action_change_weight=10], seeds: [0, 1]}
   # with four times the data, do twice the steps still fit the games better and play no better?
   pdit-patch42-change10-20000-steps: {overrides: [tokenizer.patch_size=42, training.steps=20000, model.action_change_weight=10], seeds: [0]}
+  # the serve is about 1 step in 450: each step also weighs (its action's count in the batch) ** -0.5
+  pdit-patch42-change10-balance05-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000, model.action_change_weight=10, model.action_balance=0.5], seeds: [0, 1]}
