@@ -290,6 +290,9 @@ def test_offline_metrics_equal_predictions_on_training_windows(task):
             float((windows["actions"][:, -1][changed] == majority).mean()))
         predicted_share = np.bincount(predicted.argmax(-1).numpy(), minlength=spec.action_space.n) / steps
         assert metrics["predicted_action_share"] == pytest.approx(predicted_share.tolist(), abs=1e-4)
+        for action, recall in enumerate(metrics["action_recall"]):
+            logged = windows["actions"][:, -1] == action
+            assert recall == (pytest.approx(float(correct[logged].mean())) if logged.any() else None)
     else:
         assert "changed_action_accuracy" not in metrics
         assert metrics["action_mse"] == pytest.approx(float(((predicted - taken) ** 2).mean()), rel=1e-5)

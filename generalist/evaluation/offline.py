@@ -96,8 +96,10 @@ def _copycat_check(n: int, correct: np.ndarray, logged: np.ndarray, predicted: n
     step's logged action and the previous step's): the two predictors a model may collapse to,
     copying the last action (`action_repeat_rate`, its accuracy over the steps with a previous
     step) and always playing the most common logged action (`majority_action_accuracy`), the
-    model's accuracy where the logged action changes beside the majority action's there, and the
-    shares of each action logged and predicted."""
+    model's accuracy where the logged action changes beside the majority action's there, the
+    shares of each action logged and predicted, and each action's recall (the accuracy on the
+    steps that log it; None for an action never logged): a rare action, such as Breakout's serve,
+    can stay below the argmax where it is due while the accuracy hardly notices."""
     continuing = t > 0
     repeats = logged[:, 0] == logged[:, 1]
     changed = continuing & ~repeats
@@ -110,4 +112,5 @@ def _copycat_check(n: int, correct: np.ndarray, logged: np.ndarray, predicted: n
             "changed_action_accuracy": rate(changed, correct),
             "changed_majority_action_accuracy": rate(changed, logged[:, 0] == majority),
             "logged_action_share": [round(float(v), 4) for v in logged_share],
-            "predicted_action_share": [round(float(v), 4) for v in np.bincount(predicted, minlength=n) / len(predicted)]}
+            "predicted_action_share": [round(float(v), 4) for v in np.bincount(predicted, minlength=n) / len(predicted)],
+            "action_recall": [rate(logged[:, 0] == a, correct) for a in range(n)]}
