@@ -89,7 +89,11 @@ class DataSpec:
     A `medium-replay` buffer's size is an outcome, not a request: the SAC run stops at its first
     evaluation at the medium target. Its `steps` is where that run stopped, and `train_steps` /
     `eval_every` are the run's budget and evaluation interval, which a fresh collection needs to
-    stop at the same point (docs/data.md gives each body's)."""
+    stop at the same point (docs/data.md gives each body's).
+
+    `epsilon` (Atari only) is the behaviour policy's epsilon-greedy noise when not its quality's
+    default (`generalist.data.collect.ATARI_EPSILON`): noise makes the expert miss a serve or a
+    ball now and then, so the data shows how it recovers, states its own play never reaches."""
 
     task: str
     quality: str
@@ -98,13 +102,17 @@ class DataSpec:
     seed: int = 0
     train_steps: int | None = None
     eval_every: int | None = None
+    epsilon: float | None = None
 
     def size(self) -> str:
         return f"{self.episodes} episodes" if self.episodes is not None else f"{self.steps} steps"
 
     def matches(self, card: dict[str, Any]) -> bool:
-        """Whether a data card records this collection (its seed and the size asked for)."""
+        """Whether a data card records this collection (its seed, the size asked for and, where
+        the study gives one, the expert's epsilon)."""
         if card["seed"] != self.seed:
+            return False
+        if self.epsilon is not None and card.get("source", {}).get("epsilon") != self.epsilon:
             return False
         if self.episodes is not None:
             return card["episodes"] == self.episodes
@@ -126,7 +134,16 @@ def _data_spec(raw: dict[str, Any], where: str) -> DataSpec:
                                     "medium) and 'train_steps' (its budget; 'eval_every' too if not the default)")
     elif training:
         raise InvalidValueError(f"{where} data {task} {quality}: {sorted(training)} only size a medium-replay buffer")
-    return DataSpec(task=task, quality=quality, seed=int(raw.get("seed", 0)), **{sized[0]: size}, **training)
+    noise = {}
+    if "epsilon" in raw:
+        epsilon = raw["epsilon"]
+        if not task.startswith("atari/") or quality == "random":
+            raise InvalidValueError(f"{where} data {task} {quality}: 'epsilon' is the noise of an Atari behaviour "
+                                    "policy (expert or mixed)")
+        if isinstance(epsilon, bool) or not isinstance(epsilon, (int, float)) or not 0.0 <= epsilon <= 1.0:
+            raise InvalidValueError(f"{where} data {task}: field 'epsilon' must be a number in [0, 1], got {epsilon!r}")
+        noise = {"epsilon": float(epsilon)}
+    return DataSpec(task=task, quality=quality, seed=int(raw.get("seed", 0)), **{sized[0]: size}, **training, **noise)
 
 
 @dataclass(frozen=True)
@@ -220,6 +237,11 @@ def result_path(results_dir: str | Path, study: Study, run: RunSpec, seed: int) 
     return Path(results_dir) / study.name / f"{run_id(run, seed)}.json"
 
 
+def _noise(epsilon: float | None, spec: DataSpec) -> str:
+    """', epsilon E' in a data mismatch message, where the study names the expert's epsilon."""
+    return f", epsilon {epsilon}" if spec.epsilon is not None else ""
+
+
 def ensure_data(study: Study) -> dict[str, dict[str, Any]]:
     """Collect each dataset the study names if it is missing; refuse one that exists with another
     size or seed (the runs must train on identical data). Returns the data sizes and each
@@ -236,13 +258,15 @@ def ensure_data(study: Study) -> dict[str, dict[str, Any]]:
                 training = {"eval_every": spec.eval_every} if spec.eval_every else {}
                 collect(spec.task, spec.quality, seed=spec.seed, train_steps=spec.train_steps, **training)
             else:
-                collect(spec.task, spec.quality, episodes=spec.episodes, steps=spec.steps, seed=spec.seed)
+                collect(spec.task, spec.quality, episodes=spec.episodes, steps=spec.steps, seed=spec.seed,
+                        epsilon=spec.epsilon)
         card = load_card(spec.task, spec.quality)
         if not spec.matches(card):
             raise InvalidValueError(
                 f"{spec.task}: the {spec.quality} dataset at {dataset_dir(spec.task, spec.quality)} has "
-                f"{card['episodes']} episodes ({card['steps']} steps) from seed {card['seed']}, but study "
-                f"{study.name!r} expects {spec.size()} from seed {spec.seed}; move it away (it is re-collected) "
+                f"{card['episodes']} episodes ({card['steps']} steps) from seed {card['seed']}"
+                f"{_noise(card.get('source', {}).get('epsilon'), spec)}, but study {study.name!r} expects "
+                f"{spec.size()} from seed {spec.seed}{_noise(spec.epsilon, spec)}; move it away (it is re-collected) "
                 "or use another GENERALIST_HOME")
         # keyed by task; by task and quality where the study has two qualities of one task
         sizes[spec.task if tasks.count(spec.task) == 1 else f"{spec.task}/{spec.quality}"] = {

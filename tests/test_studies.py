@@ -102,6 +102,23 @@ def test_a_medium_replay_buffer_is_named_by_where_its_sac_run_stopped_and_its_bu
         studies.load_study(_write_study(tmp_path, data=[medium]))
 
 
+def test_an_atari_dataset_may_name_its_experts_epsilon(tmp_path) -> None:
+    """A noisy expert's data is another dataset: the card must record the same epsilon, and only
+    an Atari behaviour policy has one."""
+    noisy = {"task": "atari/breakout", "quality": "expert", "steps": 1000, "epsilon": 0.05}
+    spec = studies.load_study(_write_study(tmp_path, data=[noisy])).data[0]
+    card = {"seed": 0, "sizes": {"unit": "steps", "requested": 1000}, "source": {"kind": "scripted", "epsilon": 0.05}}
+    assert spec.epsilon == 0.05 and spec.matches(card)
+    assert not spec.matches({**card, "source": {"kind": "scripted", "epsilon": 0.0}})
+    plain = studies.load_study(_write_study(tmp_path, data=[{**noisy, "epsilon": 0}])).data[0]
+    assert plain.epsilon == 0.0 and not plain.matches(card)
+    with pytest.raises(InvalidValueError, match="field 'epsilon' must be a number in \\[0, 1\\], got 1.5"):
+        studies.load_study(_write_study(tmp_path, data=[{**noisy, "epsilon": 1.5}]))
+    with pytest.raises(InvalidValueError, match="mujoco/hopper medium: 'epsilon' is the noise of an Atari"):
+        studies.load_study(_write_study(tmp_path, data=[{"task": "mujoco/hopper", "quality": "medium",
+                                                         "steps": 1000, "epsilon": 0.05}]))
+
+
 def test_a_summary_keeps_the_periodic_evaluations_beside_the_loss_curve(tmp_path) -> None:
     rows = [{"step": 1, "loss": 2.0}, {"step": 2, "loss": 1.0},
             {"step": 2, "eval/babyai/goto-redball": 0.5, "eval/mean_normalized_score": 40.0},
