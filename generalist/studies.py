@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from . import checks
 from ._specs import named_spec_file
 from .errors import InvalidValueError, UnknownNameError
 from .io import atomic_write_text
@@ -112,7 +113,7 @@ class DataSpec:
         the study gives one, the expert's epsilon)."""
         if card["seed"] != self.seed:
             return False
-        if self.epsilon is not None and card.get("source", {}).get("epsilon") != self.epsilon:
+        if self.epsilon is not None and card_epsilon(card) != self.epsilon:
             return False
         if self.episodes is not None:
             return card["episodes"] == self.episodes
@@ -140,8 +141,7 @@ def _data_spec(raw: dict[str, Any], where: str) -> DataSpec:
         if not task.startswith("atari/") or quality == "random":
             raise InvalidValueError(f"{where} data {task} {quality}: 'epsilon' is the noise of an Atari behaviour "
                                     "policy (expert or mixed)")
-        if isinstance(epsilon, bool) or not isinstance(epsilon, (int, float)) or not 0.0 <= epsilon <= 1.0:
-            raise InvalidValueError(f"{where} data {task}: field 'epsilon' must be a number in [0, 1], got {epsilon!r}")
+        checks.require(epsilon, checks.number(0.0, 1.0), f"{where} data {task}: field 'epsilon'")
         noise = {"epsilon": float(epsilon)}
     return DataSpec(task=task, quality=quality, seed=int(raw.get("seed", 0)), **{sized[0]: size}, **training, **noise)
 
@@ -237,9 +237,9 @@ def result_path(results_dir: str | Path, study: Study, run: RunSpec, seed: int) 
     return Path(results_dir) / study.name / f"{run_id(run, seed)}.json"
 
 
-def _noise(epsilon: float | None, spec: DataSpec) -> str:
-    """', epsilon E' in a data mismatch message, where the study names the expert's epsilon."""
-    return f", epsilon {epsilon}" if spec.epsilon is not None else ""
+def card_epsilon(card: dict[str, Any]) -> float | None:
+    """The epsilon-greedy noise a data card's behaviour policy played with (None where it has none)."""
+    return card.get("source", {}).get("epsilon")
 
 
 def ensure_data(study: Study) -> dict[str, dict[str, Any]]:
@@ -262,11 +262,14 @@ def ensure_data(study: Study) -> dict[str, dict[str, Any]]:
                         epsilon=spec.epsilon)
         card = load_card(spec.task, spec.quality)
         if not spec.matches(card):
+            # epsilons are named where the study names one
+            card_noise, spec_noise = (("", "") if spec.epsilon is None else
+                                      (f", epsilon {card_epsilon(card)}", f", epsilon {spec.epsilon}"))
             raise InvalidValueError(
                 f"{spec.task}: the {spec.quality} dataset at {dataset_dir(spec.task, spec.quality)} has "
                 f"{card['episodes']} episodes ({card['steps']} steps) from seed {card['seed']}"
-                f"{_noise(card.get('source', {}).get('epsilon'), spec)}, but study {study.name!r} expects "
-                f"{spec.size()} from seed {spec.seed}{_noise(spec.epsilon, spec)}; move it away (it is re-collected) "
+                f"{card_noise}, but study {study.name!r} expects "
+                f"{spec.size()} from seed {spec.seed}{spec_noise}; move it away (it is re-collected) "
                 "or use another GENERALIST_HOME")
         # keyed by task; by task and quality where the study has two qualities of one task
         sizes[spec.task if tasks.count(spec.task) == 1 else f"{spec.task}/{spec.quality}"] = {

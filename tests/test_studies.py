@@ -112,7 +112,7 @@ def test_an_atari_dataset_may_name_its_experts_epsilon(tmp_path) -> None:
     assert not spec.matches({**card, "source": {"kind": "scripted", "epsilon": 0.0}})
     plain = studies.load_study(_write_study(tmp_path, data=[{**noisy, "epsilon": 0}])).data[0]
     assert plain.epsilon == 0.0 and not plain.matches(card)
-    with pytest.raises(InvalidValueError, match="field 'epsilon' must be a number in \\[0, 1\\], got 1.5"):
+    with pytest.raises(InvalidValueError, match="field 'epsilon' must be a finite number in \\[0.0, 1.0\\], got 1.5"):
         studies.load_study(_write_study(tmp_path, data=[{**noisy, "epsilon": 1.5}]))
     with pytest.raises(InvalidValueError, match="mujoco/hopper medium: 'epsilon' is the noise of an Atari"):
         studies.load_study(_write_study(tmp_path, data=[{"task": "mujoco/hopper", "quality": "medium",
