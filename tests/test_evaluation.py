@@ -425,3 +425,49 @@ def test_shown_missions_reach_the_policy_while_the_level_keeps_its_own():
     steps = [pair for per_env in recording.seen for pair in per_env]
     assert {seed for seed, _ in steps} == set(seeds) and len(records) == 5
     assert all(mission == shown[seed] != own[seeds.index(seed)] for seed, mission in steps)
+
+
+def test_serve_waits_are_the_runs_without_a_ball() -> None:
+    from generalist.evaluation.serves import waits
+
+    ball = np.array([0, 1, 1, 0, 0, 0, 1, 0, 0], dtype=bool)
+    assert waits(ball) == [(0, 1, True), (3, 3, True), (7, 2, False)]
+    assert waits(np.ones(3, dtype=bool)) == []
+
+
+@pytest.mark.slow
+def test_the_scripted_breakout_expert_serves_on_the_first_step_without_a_ball() -> None:
+    """The serve diagnostic replays the harness's episode: the expert's return on the card's first
+    seed is its policy card's, and each of its five lives is served at once."""
+    from generalist.evaluation.serves import measure_serves
+
+    card = json.loads(open("pretrained/behaviour/atari-breakout/scripted.json").read())
+    serves = measure_serves("bot", "atari/breakout", episodes=1)
+    assert serves["mean_return"] == card["eval"]["returns"][0]
+    assert serves["waits"] == serves["served"] == serves["no_ball_steps"] == 5
+    assert serves["fire_given_no_ball"] == 1.0 and serves["fire_given_ball"] == 0.0
+    assert serves["wait_steps"] == {"mean": 1.0, "median": 1.0, "max": 1} and serves["stalled_episodes"] == 0
+    assert [start for start, _ in serves["per_episode"][0]["waits"]][0] == 0
+
+
+def test_a_model_that_never_fires_stalls_in_its_first_wait() -> None:
+    """An untrained model's serves, cut at 40 steps as the harness cuts them: the first step has
+    no ball, every step is counted once, and an episode cut inside an unserved wait has stalled."""
+    from generalist.evaluation.serves import measure_serves
+
+    model = build_model(["atari/breakout"], preset="tiny").eval()
+    with torch.no_grad():
+        model.heads[0].weight.zero_()
+        model.heads[0].bias.copy_(torch.tensor([5.0, -5.0, 0.0, 0.0]))  # NOOP, never FIRE
+    serves = measure_serves(model, "atari/breakout", episodes=2, max_steps=40)
+    assert serves["steps"] == 80 and serves["no_ball_steps"] == 80 and serves["fire_given_no_ball"] == 0.0
+    assert serves["fire_given_ball"] is None and serves["wait_steps"] is None
+    assert serves["waits"] == 2 and serves["served"] == 0 and serves["stalled_episodes"] == 2
+    assert [e["waits"] for e in serves["per_episode"]] == [[[0, 40]], [[0, 40]]]
+
+
+def test_serves_are_measured_on_breakout_only() -> None:
+    from generalist.evaluation.serves import measure_serves
+
+    with pytest.raises(InvalidValueError, match="atari/pong: serves are measured on atari/breakout only"):
+        measure_serves("bot", "atari/pong", episodes=1)

@@ -35,7 +35,7 @@ def babyai_episodes(task: str, measure: str, episodes: int | None) -> tuple[Task
 def named_models(paths: Sequence[Path], bot: bool = False) -> Iterator[tuple[str, Any]]:
     """Each model directory (save_pretrained format) loaded for evaluation, with its name: a
     run's final model (`<run>/model`) is named after its run. With `bot`, the path `bot` stands
-    for minigrid's BabyAIBot and is yielded as the string "bot"."""
+    for the task's scripted behaviour policy and is yielded as the string "bot"."""
     from transformers import AutoModel
 
     for path in paths:
@@ -46,18 +46,19 @@ def named_models(paths: Sequence[Path], bot: bool = False) -> Iterator[tuple[str
 
 
 def diagnostic_main(description: str, measure: Measure, argv: Sequence[str] | None, *, tasks_help: str,
-                    episodes_help: str, bot: bool = False) -> int:
+                    episodes_help: str, bot: str | None = None) -> int:
     """Parse `--task` (repeatable), `--models`, `--episodes` and `--out`, then run `measure` on
-    every (model, task) pair in that order."""
+    every (model, task) pair in that order. `bot`, where given, names the scripted behaviour
+    policy that `--models bot` stands for (the measure receives the string "bot")."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--task", action="append", required=True, help=tasks_help)
     parser.add_argument("--models", nargs="+", required=True, help="model directories (save_pretrained format)"
-                        + (", or bot for minigrid's BabyAIBot" if bot else ""))
+                        + (f", or bot for {bot}" if bot else ""))
     parser.add_argument("--episodes", type=int, default=None, help=episodes_help)
     parser.add_argument("--out", type=Path, default=None, help="write the rows to this JSON file")
     args = parser.parse_args(argv)
     rows = []
-    for name, model in named_models(list(map(Path, args.models)), bot=bot):
+    for name, model in named_models(list(map(Path, args.models)), bot=bot is not None):
         for task in args.task:
             row = {"model": name, **measure(model, task, args.episodes)}
             rows.append(row)

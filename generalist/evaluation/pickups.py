@@ -98,6 +98,6 @@ def count_pickups(model: Any, task: str, episodes: int | None = None) -> dict[st
 
 
 def main(argv: list[str] | None = None) -> int:
-    return diagnostic_main(__doc__.split("\n\n")[0], count_pickups, argv, bot=True,
+    return diagnostic_main(__doc__.split("\n\n")[0], count_pickups, argv, bot="minigrid's BabyAIBot",
                            tasks_help="a BabyAI level with pickups (repeatable)",
                            episodes_help="the card's first N seeds (default: all)")
