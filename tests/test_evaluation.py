@@ -471,3 +471,37 @@ def test_serves_are_measured_on_breakout_only() -> None:
 
     with pytest.raises(InvalidValueError, match="atari/pong: serves are measured on atari/breakout only"):
         measure_serves("bot", "atari/pong", episodes=1)
+
+
+def test_the_linear_probe_reads_a_separable_label_and_not_noise() -> None:
+    from generalist.evaluation.perception_probe import linear_probe
+
+    rng = np.random.default_rng(0)
+    labels = rng.random(400) < 0.1  # the rare class, as Breakout's frames without a ball
+    noise = torch.as_tensor(rng.normal(size=(400, 8)), dtype=torch.float32)
+    signal = noise.clone()
+    signal[:, 3] += torch.as_tensor(labels * 8.0, dtype=torch.float32)  # 8 sigma apart
+    train = np.arange(400) % 2 == 0
+    assert linear_probe(signal, labels, train)["balanced_accuracy"] > 0.97
+    assert abs(linear_probe(noise, labels, train)["balanced_accuracy"] - 0.5) < 0.15
+    with pytest.raises(InvalidValueError, match="one class only"):
+        linear_probe(noise, np.zeros(400, dtype=bool), train)
+
+
+def test_the_ball_probe_labels_random_breakout_frames_from_the_ram() -> None:
+    """Each random game starts without a ball (FIRE not yet pressed) and serves within it; the
+    probe scores the model, its untrained twin and the pixels on the same frames."""
+    from generalist.evaluation.perception_probe import labelled_frames, probe_ball
+
+    frames, ball, game = labelled_frames("atari/breakout", 2)
+    assert frames.shape[1:] == (84, 84) and frames.dtype == np.uint8 and len(frames) == len(ball) == len(game)
+    assert sorted(set(game.tolist())) == [0, 1]
+    for g in (0, 1):
+        assert not ball[game == g][0] and ball[game == g].any()
+    model = build_model(["atari/breakout"], preset="tiny").eval()
+    row = probe_ball(model, "atari/breakout", episodes=2)
+    assert row["games"] == 2 and row["frames"] == len(frames) and row["no_ball_frames"] == int((~ball).sum())
+    for probe in ("perception", "untrained", "pixels"):
+        assert 0.0 <= row[probe]["balanced_accuracy"] <= 1.0
+    with pytest.raises(InvalidValueError, match="atari/pong: the ball probe runs on atari/breakout only"):
+        probe_ball(model, "atari/pong", episodes=1)
