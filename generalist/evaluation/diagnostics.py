@@ -24,6 +24,16 @@ def babyai_card(task: str, measure: str) -> TaskSpec:
     return card
 
 
+def breakout_card(task: str, measure: str) -> TaskSpec:
+    """Breakout's card; another task is refused, naming the `measure` ("serves are measured",
+    ...): only Breakout has a RAM table that says where the ball is."""
+    card = get_task(task)
+    if card.name != "atari/breakout":
+        raise InvalidValueError(f"{task}: {measure} on atari/breakout only (the task whose RAM table says "
+                                "where the ball is), not here")
+    return card
+
+
 def babyai_episodes(task: str, measure: str, episodes: int | None) -> tuple[TaskSpec, list[tuple[int, float]]]:
     """The level's card and the harness jobs a diagnostic replays: the card's first `episodes`
     seeds (all by default) at its first target return."""

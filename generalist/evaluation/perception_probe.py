@@ -33,7 +33,7 @@ from ..errors import InvalidValueError
 from ..modeling_pdit import PDiTForMultiTask
 from ..policy import Policy, RandomPolicy
 from ..tasks import get_task
-from .diagnostics import diagnostic_main
+from .diagnostics import breakout_card, diagnostic_main
 from .episode_loop import run_episodes
 
 #: First seed of the probe's random games, far from every card's evaluation seeds.
@@ -127,10 +127,7 @@ def probe_ball(model: Any, task: str, episodes: int | None = None) -> dict[str, 
     """The probe on `model`'s perception and both baselines over `episodes` random games
     (DEFAULT_GAMES by default): `{"task", "games", "frames", "no_ball_frames", "perception",
     "untrained", "pixels"}`, each probe's `linear_probe` scores."""
-    card = get_task(task)
-    if card.name != "atari/breakout":
-        raise InvalidValueError(f"{task}: the ball probe runs on atari/breakout only (the task whose RAM "
-                                "table says where the ball is), not here")
+    card = breakout_card(task, "the ball probe runs")
     frames, ball, game = labelled_frames(card.name, episodes or DEFAULT_GAMES)
     train = game % 2 == 0
     torch.manual_seed(0)

@@ -26,11 +26,9 @@ import numpy as np
 
 from ..data.scripted_atari import BreakoutController, make_scripted
 from ..envs import make_vec_env
-from ..errors import InvalidValueError
 from ..policy import ControllerPolicy, Policy
 from ..rollout import ModelPolicy
-from ..tasks import get_task
-from .diagnostics import diagnostic_main
+from .diagnostics import breakout_card, diagnostic_main
 from .episode_loop import run_episodes
 
 #: The harness's batch of environments (`evaluate_task`'s default), so the episodes are the harness's.
@@ -100,10 +98,7 @@ def measure_serves(model: Any, task: str, episodes: int | None = None, *, max_st
     "max"} of the served waits, "stalled_episodes", "per_episode": [...]}`; a share is null where
     it has no steps to count.
     """
-    card = get_task(task)
-    if card.name != "atari/breakout":
-        raise InvalidValueError(f"{task}: serves are measured on atari/breakout only (the task whose RAM "
-                                "table says where the ball is), not here")
+    card = breakout_card(task, "serves are measured")
     target = card.evaluation.target_returns[0]
     jobs = [(int(seed), target) for seed in list(card.evaluation.seeds)[:episodes]]
     env = make_vec_env(card, min(NUM_ENVS, len(jobs)), vectorization="sync")
