@@ -22,3 +22,6 @@ runs:
   pdit-patch42-change10-20000-steps: {overrides: [tokenizer.patch_size=42, training.steps=20000, model.action_change_weight=10], seeds: [0]}
   # the serve is about 1 step in 450: each step also weighs (its action's count in the batch) ** -0.5
   pdit-patch42-change10-balance05-10000-steps: {overrides: [tokenizer.patch_size=42, training.steps=10000, model.action_change_weight=10, model.action_balance=0.5], seeds: [0, 1]}
+  # the play lever (a ball earns these models 0.9-3.1 points, the expert 76; scripts/atari_serves.py):
+  # 12x12 patches, 49 tokens a frame against 4, the paper's default; 2.9 times the step cost here
+  pdit-change10-10000-steps: {overrides: [tokenizer.patch_size=12, training.steps=10000, model.action_change_weight=10], seeds: [0]}
