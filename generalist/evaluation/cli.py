@@ -14,6 +14,7 @@ from .. import checks
 from ..arguments import add_settings_flags, settings_from_flags
 from ..factory import HUB_PREFIX, load_model
 from ..precision import PRECISIONS
+from .episode_loop import DEFAULT_NUM_ENVS
 from .harness import Settings, check_tasks, run_evaluation, weights_digest
 from .reports import write_model_card, write_reports
 
@@ -41,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--task", "--tasks", dest="tasks", nargs="+", required=True,
                         help="one or more task names, e.g. babyai/goto-redball atari/pong")
     add_settings_flags(parser, Settings, skip=("model", "weights"), flags=SETTINGS_FLAGS)
-    parser.add_argument("--num-envs", type=checks.count(1), default=16)
+    parser.add_argument("--num-envs", type=checks.count(1), default=DEFAULT_NUM_ENVS)
     parser.add_argument("--vectorization", choices=("sync", "async"), help="default: the measured faster one per domain")
     parser.add_argument("--no-cache", action="store_true", help="recompute the whole window's perception every step")
     parser.add_argument("--device", help="default: cuda when available, else cpu")

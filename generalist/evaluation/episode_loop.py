@@ -22,6 +22,10 @@ from ..rollout import ModelPolicy
 from ..tasks import TaskSpec, get_task
 from .statistics import success, summarize
 
+#: Environments an evaluation batches by default (the harness, its CLI and the diagnostics that
+#: replay its episodes): the batch changes the speed, never the episodes.
+DEFAULT_NUM_ENVS = 16
+
 
 @dataclasses.dataclass
 class Timing:
@@ -101,7 +105,7 @@ def run_episodes(env: Any, policy: Policy, task: TaskSpec, jobs: Sequence[tuple[
 
 
 def evaluate_task(task: str | TaskSpec, model: PDiTForMultiTask | None = None, *, episodes: int | None = None,
-                  target_returns: Sequence[float] | None = None, num_envs: int = 16, vectorization: str | None = None,
+                  target_returns: Sequence[float] | None = None, num_envs: int = DEFAULT_NUM_ENVS, vectorization: str | None = None,
                   max_steps: int | None = None, temperature: float = 0.0,
                   use_cache: bool | None = None, precision: str = "fp32") -> dict[str, Any]:
     """Evaluate `model` (None: a uniform random policy) on one task; nothing is written.

@@ -20,7 +20,7 @@ from ..errors import UnknownNameError
 from ..io import atomic_write_text
 from ..modeling_pdit import PDiTForMultiTask
 from ..tasks import get_task, list_tasks
-from .episode_loop import evaluate_task
+from .episode_loop import DEFAULT_NUM_ENVS, evaluate_task
 from .offline import offline_action_metrics
 from .reports import json_text
 from .videos import record_video
@@ -87,7 +87,7 @@ def check_tasks(tasks: Sequence[str], model: PDiTForMultiTask | None = None) -> 
 
 
 def run_evaluation(tasks: Sequence[str], out_dir: str | Path, settings: Settings, *,
-                   model: PDiTForMultiTask | None = None, num_envs: int = 16, vectorization: str | None = None,
+                   model: PDiTForMultiTask | None = None, num_envs: int = DEFAULT_NUM_ENVS, vectorization: str | None = None,
                    use_cache: bool | None = None, videos: bool = False) -> dict[str, dict[str, Any]]:
     """Evaluate every task in turn, writing each task's record as soon as it is finished; a task
     that raises is recorded as failed and the others go on. Returns `{task: record}`."""

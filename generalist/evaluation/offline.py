@@ -11,10 +11,11 @@ from .. import rollout
 from ..errors import InvalidValueError
 from ..modeling_pdit import PDiTForMultiTask
 from ..tasks import get_task
+from .episode_loop import DEFAULT_NUM_ENVS
 
 
 def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episodes: Sequence[int],
-                           num_envs: int = 16, use_cache: bool | None = None,
+                           num_envs: int = DEFAULT_NUM_ENVS, use_cache: bool | None = None,
                            precision: str = "fp32", shown_missions: Mapping[int, str] | None = None) -> dict[str, Any]:
     """Action accuracy (discrete) or mean squared error (continuous, averaged over dimensions) of
     the model's greedy action at every step of the dataset episodes `episodes`, teacher-forced

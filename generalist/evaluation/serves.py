@@ -29,10 +29,7 @@ from ..envs import make_vec_env
 from ..policy import ControllerPolicy, Policy
 from ..rollout import ModelPolicy
 from .diagnostics import breakout_card, diagnostic_main
-from .episode_loop import run_episodes
-
-#: The harness's batch of environments (`evaluate_task`'s default), so the episodes are the harness's.
-NUM_ENVS = 16
+from .episode_loop import DEFAULT_NUM_ENVS, run_episodes
 
 
 class _ServeWatcher:
@@ -101,7 +98,7 @@ def measure_serves(model: Any, task: str, episodes: int | None = None, *, max_st
     card = breakout_card(task, "serves are measured")
     target = card.evaluation.target_returns[0]
     jobs = [(int(seed), target) for seed in list(card.evaluation.seeds)[:episodes]]
-    env = make_vec_env(card, min(NUM_ENVS, len(jobs)), vectorization="sync")
+    env = make_vec_env(card, min(DEFAULT_NUM_ENVS, len(jobs)), vectorization="sync")
     policy = ControllerPolicy(env.envs, [make_scripted(card.name) for _ in env.envs]) if model == "bot" \
         else ModelPolicy(model, card.name, env.num_envs, None, 0.0)
     watcher = _ServeWatcher(policy, env)
