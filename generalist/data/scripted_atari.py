@@ -384,6 +384,11 @@ class BreakoutController(RamController):
         self._parameters = {"deadband": deadband, "hit_y": hit_y, "center": center, "x_min": x_min, "x_max": x_max}
         self.deadband, self.hit_y, self.center, self.x_min, self.x_max = deadband, hit_y, center, x_min, x_max
 
+    @classmethod
+    def ball_in_play(cls, ale: Any) -> bool:
+        """Whether a ball is in play in this emulator now (ball y is 0 while none is)."""
+        return bool(ale.getRAM()[cls.BALL_Y] > 0)
+
     def reset(self, env: gym.Env, seed: int) -> None:
         super().reset(env, seed)
         self.prev_ball: tuple[int, int] | None = None

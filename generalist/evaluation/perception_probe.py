@@ -59,7 +59,7 @@ class _FrameRecorder:
 
     def act(self, observations: Any, rewards: np.ndarray | None) -> np.ndarray:
         self.frames.append(np.asarray(observations["frame"][0]))
-        self.ball.append(bool(self.ale.getRAM()[BreakoutController.BALL_Y] > 0))
+        self.ball.append(BreakoutController.ball_in_play(self.ale))
         self.game.append(self.current)
         return self.policy.act(observations, rewards)
 

@@ -55,7 +55,7 @@ class _ServeWatcher:
     def act(self, observations: Any, rewards: np.ndarray | None) -> np.ndarray:
         actions = self.policy.act(observations, rewards)
         for ale, seed, action in zip(self.ales, self.playing, actions):
-            self.traces[seed].append((bool(ale.getRAM()[BreakoutController.BALL_Y] > 0), int(action)))
+            self.traces[seed].append((BreakoutController.ball_in_play(ale), int(action)))
         return actions
 
     def serve_trace(self, seed: int, length: int) -> tuple[np.ndarray, np.ndarray]:
