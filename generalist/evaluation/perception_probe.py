@@ -21,6 +21,7 @@ architecture untrained (what the architecture gives before any learning).
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -128,17 +129,26 @@ def probe_ball(model: Any, task: str, episodes: int | None = None) -> dict[str, 
     (DEFAULT_GAMES by default): `{"task", "games", "frames", "no_ball_frames", "perception",
     "untrained", "pixels"}`, each probe's `linear_probe` scores."""
     card = breakout_card(task, "the ball probe runs")
-    frames, ball, game = labelled_frames(card.name, episodes or DEFAULT_GAMES)
+    frames, ball, game, pixels = _games_and_pixel_probe(card.name, episodes or DEFAULT_GAMES)
     train = game % 2 == 0
     torch.manual_seed(0)
     untrained = PDiTForMultiTask(model.config).eval()
     untrained.tokenizer = model.tokenizer
-    pixels = torch.as_tensor(frames.reshape(len(frames), -1), dtype=torch.float32) / 255.0
     return {"task": card.name, "games": int(game.max()) + 1, "frames": len(frames),
             "no_ball_frames": int((~ball).sum()),
             "perception": linear_probe(perception_features(model, card.name, frames), ball, train),
             "untrained": linear_probe(perception_features(untrained, card.name, frames), ball, train),
-            "pixels": linear_probe(pixels, ball, train)}
+            "pixels": pixels}
+
+
+@functools.lru_cache(maxsize=1)
+def _games_and_pixel_probe(task: str, games: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, float]]:
+    """`labelled_frames` and the raw pixels' probe scores, which do not depend on the model: one
+    command probing several models plays and fits them once (the cached arrays are shared: never
+    write to them)."""
+    frames, ball, game = labelled_frames(task, games)
+    pixels = torch.as_tensor(frames.reshape(len(frames), -1), dtype=torch.float32) / 255.0
+    return frames, ball, game, linear_probe(pixels, ball, game % 2 == 0)
 
 
 def main(argv: list[str] | None = None) -> int:
