@@ -108,7 +108,7 @@ def measure_serves(model: Any, task: str, episodes: int | None = None, *, max_st
         env.close()
     fire = BreakoutController.FIRE
     per_episode, served_lengths = [], []
-    totals = dict.fromkeys(("steps", "no_ball", "fire_no_ball", "ball", "fire_ball", "waits", "served"), 0)
+    totals = dict.fromkeys(("steps", "no_ball", "fire_no_ball", "fire_ball", "waits", "served"), 0)
     for record in records:
         ball, actions = watcher.serve_trace(record["seed"], record["length"])
         runs = waits(ball)
@@ -117,7 +117,6 @@ def measure_serves(model: Any, task: str, episodes: int | None = None, *, max_st
         totals["steps"] += len(ball)
         totals["no_ball"] += int((~ball).sum())
         totals["fire_no_ball"] += int(((~ball) & (actions == fire)).sum())
-        totals["ball"] += int(ball.sum())
         totals["fire_ball"] += int((ball & (actions == fire)).sum())
         totals["waits"] += len(runs)
         totals["served"] += sum(served for *_, served in runs)
@@ -129,7 +128,7 @@ def measure_serves(model: Any, task: str, episodes: int | None = None, *, max_st
             "mean_return": float(np.mean([r["return"] for r in records])),
             "steps": totals["steps"], "no_ball_steps": totals["no_ball"],
             "fire_given_no_ball": _share(totals["fire_no_ball"], totals["no_ball"]),
-            "fire_given_ball": _share(totals["fire_ball"], totals["ball"]),
+            "fire_given_ball": _share(totals["fire_ball"], totals["steps"] - totals["no_ball"]),
             "waits": totals["waits"], "served": totals["served"],
             "wait_steps": {"mean": float(lengths.mean()), "median": float(np.median(lengths)),
                            "max": int(lengths.max())} if len(lengths) else None,
