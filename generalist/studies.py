@@ -242,16 +242,38 @@ def card_epsilon(card: dict[str, Any]) -> float | None:
     return card.get("source", {}).get("epsilon")
 
 
-def ensure_data(study: Study) -> dict[str, dict[str, Any]]:
-    """Collect each dataset the study names if it is missing; refuse one that exists with another
-    size or seed (the runs must train on identical data). Returns the data sizes and each
-    dataset's mean return (the behaviour policy's score, which expert-normalised scores use)."""
+def training_datasets(study: Study, runs: Sequence[RunSpec]) -> set[tuple[str, str]]:
+    """`{(task, quality)}` of every dataset these runs train on (their recipes' mixtures and
+    dataset qualities): a study command needs only its runs' data."""
+    from .recipes import dataset_quality, load_recipe, mixture_weights
+
+    needed = set()
+    for run in runs:
+        recipe = load_recipe(study.recipe, [*study.overrides, *run.overrides])
+        needed.update((task, dataset_quality(recipe, task)) for task in mixture_weights(recipe))
+    return needed
+
+
+def ensure_data(study: Study, needed: set[tuple[str, str]] | None = None) -> dict[str, dict[str, Any]]:
+    """Collect each dataset the study names (those in `needed`, `{(task, quality)}`, when given)
+    if it is missing; refuse one that exists with another size or seed (the runs must train on
+    identical data). Returns the data sizes and each dataset's mean return (the behaviour
+    policy's score, which expert-normalised scores use).
+
+    A dataset no chosen run trains on is neither collected nor checked, so a buffer re-collected
+    for other runs (a resumed `medium-replay` SAC run stops where it stops) holds up only those."""
     from .data.collect import collect
     from .data.storage import dataset_dir, load_card
 
+    undeclared = sorted((needed or set()) - {(spec.task, spec.quality) for spec in study.data})
+    if undeclared:
+        raise InvalidValueError(f"study {study.name!r}: its runs train on " + ", ".join(f"{t} {q}" for t, q in undeclared)
+                                + ", which its 'data' does not name (the runs must train on data the study pins)")
     sizes = {}
-    tasks = [spec.task for spec in study.data]
+    tasks = [spec.task for spec in study.data]  # the keys stay the whole study's, whatever is needed
     for spec in study.data:
+        if needed is not None and (spec.task, spec.quality) not in needed:
+            continue
         if not (dataset_dir(spec.task, spec.quality) / "data_card.json").is_file():
             logger.info("collecting %s %s: %s, seed %d", spec.task, spec.quality, spec.size(), spec.seed)
             if spec.quality == "medium-replay":  # trains SAC to the medium point (about an hour per body here)
@@ -368,15 +390,19 @@ def run_study(study: Study, runs_dir: str | Path = "runs", results_dir: str | Pa
               only: Sequence[str] | None = None) -> list[Path]:
     """Every run x seed (of `only`, when given) that has no result file yet; returns the new files."""
     chosen = [study.run(name) for name in only] if only else list(study.runs)
-    data = ensure_data(study)
+    needed = {run.name: training_datasets(study, [run]) for run in chosen}
+    data = ensure_data(study, set().union(*needed.values()))
     written = []
     for run in chosen:
+        # a summary records the datasets its run trained on
+        own = {key: entry for key, entry in data.items()
+               if (key.removesuffix(f"/{entry['quality']}"), entry["quality"]) in needed[run.name]}
         for seed in run.seeds:
             path = result_path(results_dir, study, run, seed)
             if path.is_file():
                 logger.info("%s: done already (%s)", run_id(run, seed), path)
                 continue
-            run_one(study, run, seed, runs_dir, results_dir, data)
+            run_one(study, run, seed, runs_dir, results_dir, own)
             written.append(path)
     return written
 

@@ -71,6 +71,24 @@ def test_a_study_refuses_data_other_than_its_own(tmp_path, home) -> None:
         studies.ensure_data(study)
 
 
+def test_a_study_command_checks_only_the_data_its_runs_train_on(tmp_path, home) -> None:
+    """A dataset that does not match the study holds up the runs that train on it, not the others;
+    data a run trains on must be one the study pins."""
+    hopper = {"task": "mujoco/hopper", "quality": "random", "episodes": 99, "seed": 0}  # the home has 6
+    study = studies.load_study(_write_study(tmp_path, data=[
+        {"task": "babyai/goto-redball", "quality": "expert", "episodes": 24, "seed": 0}, hopper], runs={
+        "babyai": {"overrides": [], "seeds": [0]},
+        "both": {"overrides": ["mixture={babyai/goto-redball: 1.0, mujoco/hopper: 1.0}",
+                               "datasets.mujoco/hopper=random"], "seeds": [0]}}))
+    babyai_data = studies.training_datasets(study, [study.run("babyai")])
+    assert babyai_data == {("babyai/goto-redball", "expert")}
+    assert list(studies.ensure_data(study, babyai_data)) == ["babyai/goto-redball"]
+    with pytest.raises(InvalidValueError, match="has 6 episodes .* expects 99 episodes"):
+        studies.ensure_data(study, studies.training_datasets(study, [study.run("both")]))
+    with pytest.raises(InvalidValueError, match="its runs train on atari/pong random, which its 'data' does not name"):
+        studies.ensure_data(study, {("atari/pong", "random")})
+
+
 def test_a_dataset_is_sized_by_episodes_or_by_steps_never_both(tmp_path) -> None:
     both = {"task": "mujoco/hopper", "quality": "medium", "episodes": 10, "steps": 1000}
     with pytest.raises(InvalidValueError, match="exactly one of 'episodes' and 'steps', got \\['episodes', 'steps'\\]"):
