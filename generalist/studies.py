@@ -387,9 +387,18 @@ def run_one(study: Study, run: RunSpec, seed: int, runs_dir: str | Path, results
 
 
 def run_study(study: Study, runs_dir: str | Path = "runs", results_dir: str | Path = "results",
-              only: Sequence[str] | None = None) -> list[Path]:
-    """Every run x seed (of `only`, when given) that has no result file yet; returns the new files."""
+              only: Sequence[str] | None = None, seeds: Sequence[int] | None = None) -> list[Path]:
+    """Every run x seed (of the runs `only` and the seeds `seeds`, when given) that has no result
+    file yet; returns the new files. Two commands with different seeds can share a study's
+    runs and results folders: each seed has its own checkpoint folder and summary."""
     chosen = [study.run(name) for name in only] if only else list(study.runs)
+    if seeds is not None:
+        undeclared = sorted(set(seeds) - {seed for run in chosen for seed in run.seeds})
+        if undeclared:
+            raise InvalidValueError(f"study {study.name!r}: seeds {undeclared} belong to none of the runs "
+                                    f"{[run.name for run in chosen]} (each run's seeds are in the study file)")
+        chosen = [RunSpec(run.name, run.overrides, kept) for run in chosen
+                  if (kept := tuple(s for s in run.seeds if s in seeds))]
     needed = {run.name: training_datasets(study, [run]) for run in chosen}
     data = ensure_data(study, set().union(*needed.values()))
     written = []
@@ -762,6 +771,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="train and evaluate every run x seed without a result yet")
     run.add_argument("study", help="a study under tasks/studies/ or a YAML path")
     run.add_argument("--only", nargs="+", help="these runs only")
+    run.add_argument("--seeds", nargs="+", type=int, help="these of the runs' seeds only (a second command can take the others)")
     run.add_argument("--runs-dir", default="runs", help="where checkpoints go (runs/<study>/<run>-seed<N>)")
     run.add_argument("--results-dir", default="results", help="where the summaries go (results/<study>/)")
     render = sub.add_parser("render", help="rewrite the study tables of Markdown files from the results")
@@ -775,7 +785,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     if args.action == "run":
-        run_study(load_study(args.study), args.runs_dir, args.results_dir, args.only)
+        run_study(load_study(args.study), args.runs_dir, args.results_dir, args.only, args.seeds)
         return 0
     stale = []
     for name in args.files or ["README.md", *map(str, sorted(Path("docs").glob("*.md")))]:

@@ -172,6 +172,11 @@ def test_a_study_trains_evaluates_records_and_renders(tmp_path, home) -> None:
     assert f"| {summary['training']['loss_curve'][-1][1]:.3f} |" in rendered  # the final training loss
     assert "`dt`" not in rendered  # a run without results has no row
 
+    written = studies.run_study(study, tmp_path / "runs", tmp_path / "results", seeds=[1])  # dt's second seed alone
+    assert [p.name for p in written] == ["dt-seed1.json"]
+    with pytest.raises(InvalidValueError, match=r"seeds \[1\] belong to none of the runs \['pdit'\]"):
+        studies.run_study(study, tmp_path / "runs", tmp_path / "results", only=["pdit"], seeds=[1])
+
 
 @pytest.mark.parametrize("document", ["README.md", *sorted(p.name for p in (ROOT / "docs").glob("*.md"))])
 def test_the_documents_tables_are_what_the_committed_results_render(document) -> None:
