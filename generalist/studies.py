@@ -525,10 +525,16 @@ def _quality(summary: dict[str, Any], task: str) -> str:
     return dataset_quality(summary["recipe"], task)
 
 
+def _training_data(summary: dict[str, Any], task: str) -> dict[str, Any] | None:
+    """The summary's record of the dataset its run trained `task` on (size, seed, mean return,
+    shard digests); None if the run did not train on `task`."""
+    data = summary["data"]
+    return data.get(f"{task}/{_quality(summary, task)}", data.get(task))
+
+
 def _behaviour_return(summary: dict[str, Any], task: str) -> float:
     """The mean return of the dataset a run trained `task` on: the behaviour policy's score."""
-    data = summary["data"]
-    return data.get(f"{task}/{_quality(summary, task)}", data.get(task))["return_mean"]
+    return _training_data(summary, task)["return_mean"]
 
 
 def episode_scores(summary: dict[str, Any], task: str) -> tuple[Any, Any]:
@@ -597,18 +603,26 @@ def steps_per_task(recipe: dict[str, Any]) -> dict[str, int]:
 @dataclass(frozen=True)
 class MultiTaskRun:
     """What a multi-task run's single-task reference must share with it: the network (its
-    recipe's model and tokenizer settings) and the steps per task."""
+    recipe's model and tokenizer settings), the steps per task and, once the multi-task run has
+    a result (`summary`), the very data it trained that task on (the shards' digests: a dataset
+    collected again with the same policy, seed and size on other hardware is another sample,
+    since MuJoCo rollouts diverge with the floating point)."""
     recipe: dict[str, Any]
     steps: dict[str, int]
+    summary: dict[str, Any] | None = None
 
     def comparable(self, summary: dict[str, Any]) -> str | None:
-        """The task a single-task run trained alone, if it has this run's network and trained the
-        steps this run gives that task; None otherwise."""
+        """The task a single-task run trained alone, if it has this run's network, trained the
+        steps this run gives that task and, where this run trained on that dataset too, on the
+        same data; None otherwise."""
         evaluated = list(summary["evaluation"]["tasks"])
         if len(evaluated) != 1:
             return None
         task = evaluated[0]
         same = _same_network(summary, self.recipe, task) and summary["recipe"]["training"]["steps"] == self.steps.get(task)
+        if same and self.summary is not None and _quality(self.summary, task) == _quality(summary, task):
+            mine = _training_data(self.summary, task)
+            same = mine is None or mine["shards"] == _training_data(summary, task)["shards"]
         return task if same else None
 
 
@@ -722,7 +736,7 @@ def _multi_task_tables(study: Study, results: dict[str, list[dict[str, Any]]], n
     multi = results.get(name, [])
     recipe = multi[0]["recipe"] if multi else load_recipe(study.recipe, [*study.overrides, *study.run(name).overrides])
     qualities = {t: dataset_quality(recipe, t) for t in tasks}
-    against = MultiTaskRun(recipe, steps_per_task(recipe))
+    against = MultiTaskRun(recipe, steps_per_task(recipe), multi[0] if multi else None)
     groups: Groups = {f"`{name}`": {t: multi for t in tasks} if multi else {}}
     for variant in variants:
         groups[f"single-task `{variant}`"] = {t: rows for t in tasks

@@ -204,8 +204,9 @@ def _summary(run: str, tasks: dict[str, list[float]], variant: str = "pdit", qua
         evaluation[task] = {"episodes": len(returns), "mean_return": float(np.mean(returns)), "target": 1.0,
                             "normalized_score": float(np.mean(scores)),
                             "normalized_score_ci": [float(np.min(scores)), float(np.max(scores))], "returns": returns}
-    data = {"babyai/goto-redball": {"return_mean": 0.9}, "mujoco/hopper/medium": {"return_mean": 1400.0},
-            "mujoco/hopper/medium-replay": {"return_mean": 300.0}}
+    data = {key: {"return_mean": mean, "shards": {"data-00000-of-00001.arrow": f"digest of {key}"}}
+            for key, mean in (("babyai/goto-redball", 0.9), ("mujoco/hopper/medium", 1400.0),
+                              ("mujoco/hopper/medium-replay", 300.0))}
     return {"run": run, "seed": 0, "recipe": recipe, "data": data, "training": {"wall_seconds": 60.0},
             "evaluation": {"tasks": evaluation}}
 
@@ -223,7 +224,10 @@ def test_a_scores_table_sets_the_multi_task_run_against_its_single_task_referenc
     other_tokens = _summary("st-pdit-hopper-e4", {"mujoco/hopper": [3000.0, 3000.0]})
     other_tokens["recipe"]["tokenizer"]["entries_per_patch"] = 4  # another network: not the reference
     longer = _summary("st-pdit-hopper-3x", {"mujoco/hopper": [3100.0, 3100.0]}, steps_per_task=3000)  # other steps: neither
-    results = {"st-pdit-hopper-e4": [other_tokens], "st-pdit-hopper-3x": [longer], **results}
+    other_data = _summary("st-pdit-hopper-again", {"mujoco/hopper": [3200.0, 3200.0]})
+    other_data["data"]["mujoco/hopper/medium"]["shards"] = {"data-00000-of-00001.arrow": "a collection on other hardware"}
+    results = {"st-pdit-hopper-e4": [other_tokens], "st-pdit-hopper-3x": [longer],
+               "st-pdit-hopper-again": [other_data], **results}
     table = studies.render_table(study, results)
     hopper = get_task("mujoco/hopper")
     multi, single = hopper.normalized_score(1100.0), hopper.normalized_score(1600.0)
@@ -238,7 +242,7 @@ def test_a_scores_table_sets_the_multi_task_run_against_its_single_task_referenc
     assert "| JAT (published) |  |  | 99 |  |  | 85 |" in table
     # the paper's comparison: one row per MuJoCo dataset, the medium-replay run on its own row
     assert "| hopper | medium-replay | " + f"{hopper.normalized_score(600.0):.1f} [" in table
-    for other in (3000.0, 3100.0):  # neither another network's nor another budget's run is a reference
+    for other in (3000.0, 3100.0, 3200.0):  # no run of another network, budget or data is a reference
         assert f"| {hopper.normalized_score(other):.1f} [" not in table
     # without a multi-task run: one row of normalised scores per run
     per_run = studies.load_study(_write_study(tmp_path, table={"kind": "scores"}, evaluation={"tasks": tasks, "episodes": 2}))
