@@ -36,5 +36,5 @@ runs:
   pdit-shortcut-walker2d: {overrides: ["mixture={mujoco/walker2d: 1.0}", model.observation_shortcut=true], seeds: [0, 1]}
   dt-halfcheetah-medium-replay: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", datasets.mujoco/halfcheetah=medium-replay, model.variant=dt], seeds: [0, 1, 2]}
   pdit-halfcheetah-medium-replay: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", datasets.mujoco/halfcheetah=medium-replay], seeds: [0, 1, 2]}
-  dt-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay, model.variant=dt], seeds: [0, 1, 2]}
-  pdit-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay], seeds: [0, 1, 2]}
+  dt-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay, model.variant=dt], seeds: [0, 1, 2, 3, 4]}
+  pdit-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay], seeds: [0, 1, 2, 3, 4]}
