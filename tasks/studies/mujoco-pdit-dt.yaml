@@ -11,7 +11,8 @@ description: >
   greedy, last checkpoint. The `-medium-replay` rows ask the same on the paper's second dataset,
   where it claims its largest margin: each body's SAC replay buffer up to its medium point,
   collected on this machine (Walker2d's is the generalist study's, whose run was resumed once
-  at 130k steps; an uninterrupted run stops elsewhere, so that buffer is not reproducible).
+  at 130k steps; an uninterrupted run stops elsewhere, so that buffer is not reproducible). They
+  trained on the AVX-512 bf16 EPYC, so in bf16 (`auto`), where the `medium` rows had fp32.
 recipe: generalist
 overrides: [tokenizer.entries_per_patch=17, training.steps=1000]
 data:
