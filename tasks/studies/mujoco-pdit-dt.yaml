@@ -19,6 +19,7 @@ data:
   - {task: mujoco/hopper, quality: medium, steps: 200000, seed: 0}
   - {task: mujoco/halfcheetah, quality: medium, steps: 200000, seed: 0}
   - {task: mujoco/walker2d, quality: medium, steps: 200000, seed: 0}
+  - {task: mujoco/hopper, quality: medium-replay, steps: 260000, train_steps: 300000, eval_every: 1000, seed: 0}
   - {task: mujoco/halfcheetah, quality: medium-replay, steps: 80000, train_steps: 300000, eval_every: 2000, seed: 0}
   - {task: mujoco/walker2d, quality: medium-replay, steps: 188000, train_steps: 300000, eval_every: 2000, seed: 0}
 evaluation:
@@ -35,6 +36,8 @@ runs:
   dt-walker2d: {overrides: ["mixture={mujoco/walker2d: 1.0}", model.variant=dt], seeds: [0, 1]}
   pdit-walker2d: {overrides: ["mixture={mujoco/walker2d: 1.0}"], seeds: [0, 1]}
   pdit-shortcut-walker2d: {overrides: ["mixture={mujoco/walker2d: 1.0}", model.observation_shortcut=true], seeds: [0, 1]}
+  dt-hopper-medium-replay: {overrides: ["mixture={mujoco/hopper: 1.0}", datasets.mujoco/hopper=medium-replay, model.variant=dt], seeds: [0, 1, 2]}
+  pdit-hopper-medium-replay: {overrides: ["mixture={mujoco/hopper: 1.0}", datasets.mujoco/hopper=medium-replay], seeds: [0, 1, 2]}
   dt-halfcheetah-medium-replay: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", datasets.mujoco/halfcheetah=medium-replay, model.variant=dt], seeds: [0, 1, 2]}
   pdit-halfcheetah-medium-replay: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", datasets.mujoco/halfcheetah=medium-replay], seeds: [0, 1, 2]}
   dt-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay, model.variant=dt], seeds: [0, 1, 2, 3, 4]}
