@@ -242,16 +242,19 @@ def card_epsilon(card: dict[str, Any]) -> float | None:
     return card.get("source", {}).get("epsilon")
 
 
-def training_datasets(study: Study, runs: Sequence[RunSpec]) -> set[tuple[str, str]]:
-    """`{(task, quality)}` of every dataset these runs train on (their recipes' mixtures and
-    dataset qualities): a study command needs only its runs' data."""
+def training_datasets(study: Study, run: RunSpec) -> set[tuple[str, str]]:
+    """`{(task, quality)}` of every dataset `run` trains on (its recipe's mixture and dataset
+    qualities): a study command needs only its runs' data."""
     from .recipes import dataset_quality, load_recipe, mixture_weights
 
-    needed = set()
-    for run in runs:
-        recipe = load_recipe(study.recipe, [*study.overrides, *run.overrides])
-        needed.update((task, dataset_quality(recipe, task)) for task in mixture_weights(recipe))
-    return needed
+    recipe = load_recipe(study.recipe, [*study.overrides, *run.overrides])
+    return {(task, dataset_quality(recipe, task)) for task in mixture_weights(recipe)}
+
+
+def data_key(study: Study, task: str, quality: str) -> str:
+    """A dataset's key in a summary's `data`: its task, or task and quality where the study has
+    two qualities of that task."""
+    return task if [spec.task for spec in study.data].count(task) == 1 else f"{task}/{quality}"
 
 
 def ensure_data(study: Study, needed: set[tuple[str, str]] | None = None) -> dict[str, dict[str, Any]]:
@@ -270,7 +273,6 @@ def ensure_data(study: Study, needed: set[tuple[str, str]] | None = None) -> dic
         raise InvalidValueError(f"study {study.name!r}: its runs train on " + ", ".join(f"{t} {q}" for t, q in undeclared)
                                 + ", which its 'data' does not name (the runs must train on data the study pins)")
     sizes = {}
-    tasks = [spec.task for spec in study.data]  # the keys stay the whole study's, whatever is needed
     for spec in study.data:
         if needed is not None and (spec.task, spec.quality) not in needed:
             continue
@@ -293,8 +295,7 @@ def ensure_data(study: Study, needed: set[tuple[str, str]] | None = None) -> dic
                 f"{card_noise}, but study {study.name!r} expects "
                 f"{spec.size()} from seed {spec.seed}{spec_noise}; move it away (it is re-collected) "
                 "or use another GENERALIST_HOME")
-        # keyed by task; by task and quality where the study has two qualities of one task
-        sizes[spec.task if tasks.count(spec.task) == 1 else f"{spec.task}/{spec.quality}"] = {
+        sizes[data_key(study, spec.task, spec.quality)] = {
             "quality": spec.quality, "episodes": card["episodes"], "steps": card["steps"], "seed": card["seed"],
             "return_mean": card["return"]["mean"], "shards": {k: v["sha256"] for k, v in card["shards"].items()}}
     return sizes
@@ -399,13 +400,13 @@ def run_study(study: Study, runs_dir: str | Path = "runs", results_dir: str | Pa
                                     f"{[run.name for run in chosen]} (each run's seeds are in the study file)")
         chosen = [RunSpec(run.name, run.overrides, kept) for run in chosen
                   if (kept := tuple(s for s in run.seeds if s in seeds))]
-    needed = {run.name: training_datasets(study, [run]) for run in chosen}
+    needed = {run.name: training_datasets(study, run) for run in chosen}
     data = ensure_data(study, set().union(*needed.values()))
     written = []
     for run in chosen:
         # a summary records the datasets its run trained on
-        own = {key: entry for key, entry in data.items()
-               if (key.removesuffix(f"/{entry['quality']}"), entry["quality"]) in needed[run.name]}
+        own_keys = {data_key(study, task, quality) for task, quality in needed[run.name]}
+        own = {key: entry for key, entry in data.items() if key in own_keys}
         for seed in run.seeds:
             path = result_path(results_dir, study, run, seed)
             if path.is_file():

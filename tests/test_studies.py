@@ -80,11 +80,11 @@ def test_a_study_command_checks_only_the_data_its_runs_train_on(tmp_path, home) 
         "babyai": {"overrides": [], "seeds": [0]},
         "both": {"overrides": ["mixture={babyai/goto-redball: 1.0, mujoco/hopper: 1.0}",
                                "datasets.mujoco/hopper=random"], "seeds": [0]}}))
-    babyai_data = studies.training_datasets(study, [study.run("babyai")])
+    babyai_data = studies.training_datasets(study, study.run("babyai"))
     assert babyai_data == {("babyai/goto-redball", "expert")}
     assert list(studies.ensure_data(study, babyai_data)) == ["babyai/goto-redball"]
     with pytest.raises(InvalidValueError, match="has 6 episodes .* expects 99 episodes"):
-        studies.ensure_data(study, studies.training_datasets(study, [study.run("both")]))
+        studies.ensure_data(study, studies.training_datasets(study, study.run("both")))
     with pytest.raises(InvalidValueError, match="its runs train on atari/pong random, which its 'data' does not name"):
         studies.ensure_data(study, {("atari/pong", "random")})
 
