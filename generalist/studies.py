@@ -379,7 +379,10 @@ def run_one(study: Study, run: RunSpec, seed: int, runs_dir: str | Path, results
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     if study.eval_episodes:
+        started = time.perf_counter()
         summary["evaluation"] = _evaluate(study, model_dir, out / "evaluation", run_id(run, seed))
+        # what the harness cost, so the next study can be sized (training's cost is above)
+        summary["evaluation"]["wall_seconds"] = round(time.perf_counter() - started, 1)
     path = result_path(results_dir, study, run, seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(summary, indent=1) + "\n")

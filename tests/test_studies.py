@@ -161,6 +161,7 @@ def test_a_study_trains_evaluates_records_and_renders(tmp_path, home) -> None:
     cell = summary["evaluation"]["tasks"]["babyai/goto-redball"]
     assert cell["episodes"] == 3 and 0 <= cell["successes"] <= 3 and len(cell["returns"]) == 3
     assert summary["training"]["steps"] == 4 and summary["training"]["wall_seconds"] > 0
+    assert summary["evaluation"]["wall_seconds"] > 0
     assert studies.run_study(study, tmp_path / "runs", tmp_path / "results", only=["pdit"]) == []  # done: skipped
 
     document = "before\n<!-- study:tiny-study -->\nstale\n<!-- /study:tiny-study -->\nafter\n"
