@@ -386,6 +386,17 @@ def test_mission_reliance_cli_reads_the_held_out_bot_episodes_and_names_the_run(
     assert offline["drop"] == pytest.approx(offline["own_mission"]["action_accuracy"]
                                             - offline["other_mission"]["action_accuracy"])
     assert online["episodes"] == 4 and 0 <= online["own_mission"] <= 1 and 0 <= online["other_mission"] <= 1
+    # a model is measured on the levels it has a head for (the others are skipped), and one with
+    # no head for any level asked for is refused, naming its tasks
+    alone = build_model(["babyai/goto-local"], preset="tiny", tokenizer=make_tokenizer(["babyai/goto-local"]),
+                        context_length=4).eval()
+    alone.save_pretrained(tmp_path / "run-b" / "model")
+    run_b = ["--models", str(tmp_path / "run-b" / "model"), "--episodes", "2", "--out", str(out)]
+    assert main(["--task", "babyai/goto-redball", "--task", "babyai/goto-local", *run_b]) == 0
+    assert [(row["model"], row["task"]) for row in json.loads(out.read_text())] == [("run-b", "babyai/goto-local")]
+    with pytest.raises(InvalidValueError, match=r"model 'run-b' has no head for any of \['babyai/goto-redball'\]; "
+                                                r"its tasks are \['babyai/goto-local'\]"):
+        main(["--task", "babyai/goto-redball", *run_b])
     with pytest.raises(InvalidValueError, match="no other mission to show"):
         mission_reliance(model, "babyai/goto-redball")
     with pytest.raises(InvalidValueError, match="mujoco/hopper: mission reliance is measured on BabyAI levels only"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,22 @@ def named_models(paths: Sequence[Path], bot: bool = False) -> Iterator[tuple[str
         yield (path.parent.name if path.name == "model" else path.name), AutoModel.from_pretrained(path).eval()
 
 
+def tasks_with_heads(name: str, model: Any, tasks: Sequence[str]) -> list[str]:
+    """The `tasks` the model has a head for, each by its card's name (the bot plays every task):
+    a single-task model among the `--models` is measured on its own task only, and one with none
+    of them is refused, naming what it has."""
+    names = [get_task(task).name for task in tasks]
+    if isinstance(model, str):
+        return names
+    kept = [task for task in names if task in model.config.task_names]
+    if not kept:
+        raise InvalidValueError(f"model {name!r} has no head for any of {names}; its tasks are "
+                                f"{list(model.config.task_names)}")
+    for task in sorted(set(names) - set(kept)):
+        print(f"{name}: no head for {task}, skipped", file=sys.stderr, flush=True)
+    return kept
+
+
 def diagnostic_main(description: str, measure: Measure, argv: Sequence[str] | None, *, tasks_help: str,
                     episodes_help: str, bot: str | None = None) -> int:
     """Parse `--task` (repeatable), `--models`, `--episodes` and `--out`, then run `measure` on
@@ -69,7 +86,7 @@ def diagnostic_main(description: str, measure: Measure, argv: Sequence[str] | No
     args = parser.parse_args(argv)
     rows = []
     for name, model in named_models(list(map(Path, args.models)), bot=bot is not None):
-        for task in args.task:
+        for task in tasks_with_heads(name, model, args.task):
             row = {"model": name, **measure(model, task, args.episodes)}
             rows.append(row)
             print(json.dumps(row), flush=True)
