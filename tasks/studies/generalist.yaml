@@ -84,4 +84,4 @@ runs:
   dt-entries17-walker2d-3000-steps: {overrides: ["mixture={mujoco/walker2d: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0]}
   dt-pong-3000-steps: {overrides: ["mixture={atari/pong: 1.0}", training.steps=3000, model.variant=dt], seeds: [0]}
   dt-breakout-3000-steps: {overrides: ["mixture={atari/breakout: 1.0}", training.steps=3000, model.variant=dt], seeds: [0]}
-table: {kind: scores, multi_task: [generalist, generalist-entries17]}
+table: {kind: scores, multi_task: [generalist, generalist-entries17, generalist-entries17-33000-steps]}
