@@ -34,7 +34,7 @@ import yaml
 
 from . import checks
 from ._specs import named_spec_file
-from .errors import InvalidValueError, UnknownNameError
+from .errors import InvalidValueError, MissingFileError, UnknownNameError
 from .io import atomic_write_text
 
 logger = logging.getLogger(__name__)
@@ -94,7 +94,11 @@ class DataSpec:
 
     `epsilon` (Atari only) is the behaviour policy's epsilon-greedy noise when not its quality's
     default (`generalist.data.collect.ATARI_EPSILON`): noise makes the expert miss a serve or a
-    ball now and then, so the data shows how it recovers, states its own play never reaches."""
+    ball now and then, so the data shows how it recovers, states its own play never reaches.
+
+    `model_run` (BabyAI `handover` only) names the study's run whose seed-0 model plays before
+    the bot takes over (generalist.data.handover), `handover_steps` the most steps it plays: that
+    run must be trained first."""
 
     task: str
     quality: str
@@ -104,6 +108,8 @@ class DataSpec:
     train_steps: int | None = None
     eval_every: int | None = None
     epsilon: float | None = None
+    model_run: str | None = None
+    handover_steps: int | None = None
 
     def size(self) -> str:
         return f"{self.episodes} episodes" if self.episodes is not None else f"{self.steps} steps"
@@ -114,6 +120,8 @@ class DataSpec:
         if card["seed"] != self.seed:
             return False
         if self.epsilon is not None and card_epsilon(card) != self.epsilon:
+            return False
+        if self.model_run is not None and card["source"].get("model_steps") != self.handover_steps:
             return False
         if self.episodes is not None:
             return card["episodes"] == self.episodes
@@ -143,7 +151,19 @@ def _data_spec(raw: dict[str, Any], where: str) -> DataSpec:
                                     "policy (expert or mixed)")
         checks.require(epsilon, checks.number(0.0, 1.0), f"{where} data {task}: field 'epsilon'")
         noise = {"epsilon": float(epsilon)}
-    return DataSpec(task=task, quality=quality, seed=int(raw.get("seed", 0)), **{sized[0]: size}, **training, **noise)
+    handover = {}
+    if quality == "handover" or "model_run" in raw or "handover_steps" in raw:
+        if quality != "handover" or sized != ["episodes"] or "model_run" not in raw:
+            raise InvalidValueError(f"{where} data {task} {quality}: handover data needs 'model_run' (the run whose "
+                                    "model plays first) and 'episodes'; 'model_run' and 'handover_steps' are for "
+                                    "handover data only")
+        from .data.handover import DEFAULT_MODEL_STEPS
+
+        handover = {"model_run": _require(raw, "model_run", str, f"{where} data {task}"),
+                    "handover_steps": _require(raw, "handover_steps", int, f"{where} data {task}")
+                    if "handover_steps" in raw else DEFAULT_MODEL_STEPS}
+    return DataSpec(task=task, quality=quality, seed=int(raw.get("seed", 0)), **{sized[0]: size}, **training, **noise,
+                    **handover)
 
 
 @dataclass(frozen=True)
@@ -206,6 +226,8 @@ def load_study(name_or_path: str | Path) -> Study:
     runs = tuple(RunSpec(name=name, overrides=tuple(_require(r, "overrides", list, f"{where} run {name}")),
                          seeds=tuple(_require(r, "seeds", list, f"{where} run {name}")))
                  for name, r in _require(raw, "runs", dict, where).items())
+    if unknown_players := [d.model_run for d in data if d.model_run and d.model_run not in {r.name for r in runs}]:
+        raise InvalidValueError(f"{where} data: 'model_run' names no run: {', '.join(map(repr, unknown_players))}")
     table = raw.get("table", {"kind": "success"})
     kind = _require(table, "kind", str, f"{where} table")
     if kind not in ("success", "scores"):
@@ -233,6 +255,11 @@ def run_id(run: RunSpec, seed: int) -> str:
     return f"{run.name}-seed{seed}"
 
 
+def run_model_dir(runs_dir: str | Path, study: Study, run_name: str, seed: int = 0) -> Path:
+    """Where `run_one` leaves the final model of one run x seed."""
+    return Path(runs_dir) / study.name / run_id(study.run(run_name), seed) / "model"
+
+
 def result_path(results_dir: str | Path, study: Study, run: RunSpec, seed: int) -> Path:
     return Path(results_dir) / study.name / f"{run_id(run, seed)}.json"
 
@@ -257,11 +284,13 @@ def data_key(study: Study, task: str, quality: str) -> str:
     return task if [spec.task for spec in study.data].count(task) == 1 else f"{task}/{quality}"
 
 
-def ensure_data(study: Study, needed: set[tuple[str, str]] | None = None) -> dict[str, dict[str, Any]]:
+def ensure_data(study: Study, needed: set[tuple[str, str]] | None = None,
+                runs_dir: str | Path = "runs") -> dict[str, dict[str, Any]]:
     """Collect each dataset the study names (those in `needed`, `{(task, quality)}`, when given)
     if it is missing; refuse one that exists with another size or seed (the runs must train on
     identical data). Returns the data sizes and each dataset's mean return (the behaviour
-    policy's score, which expert-normalised scores use).
+    policy's score, which expert-normalised scores use). Handover data is played by a model
+    of the study's own, found under `runs_dir`.
 
     A dataset no chosen run trains on is neither collected nor checked, so a buffer re-collected
     for other runs (a resumed `medium-replay` SAC run stops where it stops) holds up only those."""
@@ -281,6 +310,14 @@ def ensure_data(study: Study, needed: set[tuple[str, str]] | None = None) -> dic
             if spec.quality == "medium-replay":  # trains SAC to the medium point (about an hour per body here)
                 training = {"eval_every": spec.eval_every} if spec.eval_every else {}
                 collect(spec.task, spec.quality, seed=spec.seed, train_steps=spec.train_steps, **training)
+            elif spec.model_run is not None:
+                model = run_model_dir(runs_dir, study, spec.model_run)
+                if not (model / "config.json").is_file():
+                    raise MissingFileError(f"{spec.task}: its handover data is played by run {spec.model_run!r}, which "
+                                           f"has no model at {model}; train it first: generalist study run "
+                                           f"{study.name} --only {spec.model_run}")
+                collect(spec.task, spec.quality, episodes=spec.episodes, seed=spec.seed, model=str(model),
+                        handover_steps=spec.handover_steps)
             else:
                 collect(spec.task, spec.quality, episodes=spec.episodes, steps=spec.steps, seed=spec.seed,
                         epsilon=spec.epsilon)
@@ -404,7 +441,7 @@ def run_study(study: Study, runs_dir: str | Path = "runs", results_dir: str | Pa
         chosen = [RunSpec(run.name, run.overrides, kept) for run in chosen
                   if (kept := tuple(s for s in run.seeds if s in seeds))]
     needed = {run.name: training_datasets(study, run) for run in chosen}
-    data = ensure_data(study, set().union(*needed.values()))
+    data = ensure_data(study, set().union(*needed.values()), runs_dir)
     written = []
     for run in chosen:
         # a summary records the datasets its run trained on

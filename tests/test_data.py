@@ -19,6 +19,7 @@ from generalist.data import (
     behaviour,
     dataset_dir,
     features,
+    handover,
     heldout_split,
     load_card,
     load_dataset,
@@ -32,7 +33,11 @@ from generalist.data import (
 from generalist.data import collect as collectors
 from generalist.data.storage import shard_checksums
 from generalist.envs import make_env
+from generalist.errors import InvalidValueError
+from generalist.factory import build_model
 from generalist.tasks import get_task
+
+from conftest import make_tokenizer
 
 pytestmark = pytest.mark.usefixtures("data_home")  # every test writes into its own empty home
 
@@ -81,6 +86,79 @@ def test_worker_processes_give_the_same_episodes():
     for e in range(4):
         a, b = parallel.episode(e), serial.episode(e)
         assert a["seed"] == b["seed"] and np.array_equal(a["image"], b["image"]) and np.array_equal(a["actions"], b["actions"])
+
+
+class _ScriptedAgent:
+    """Plays a fixed list of actions: a model's slip, made on purpose."""
+
+    def __init__(self, actions: list[int]) -> None:
+        self.actions = actions
+
+    def reset(self) -> None:
+        self.step = 0
+
+    def act(self, observation, reward=None) -> int:
+        self.step += 1
+        return self.actions[self.step - 1]
+
+
+def _pickup_loc_wrong_pickup(env) -> tuple[int, list[int]]:
+    """A PickupLoc reset seed and a few moves that end in picking up an object the mission does
+    not ask for (searched over seeds and short left/right/forward prefixes)."""
+    left, right, forward, pickup = 0, 1, 2, 3
+    for seed in range(200):
+        for moves in ([], [left], [right], [forward], [forward, forward], [left, forward], [right, forward]):
+            env.reset(seed=seed)
+            for move in moves:
+                env.step(move)
+            level = env.unwrapped
+            ahead = level.grid.get(*level.front_pos)
+            if ahead is not None and ahead.type in ("key", "ball", "box") and ahead not in level.instrs.desc.obj_set:
+                return seed, [*moves, pickup]
+    raise AssertionError("no such seed in 200")
+
+
+def test_handover_bot_drops_the_wrong_object_the_model_picked_up():
+    task = get_task("babyai/pickup-loc")
+    env = make_env(task)
+    seed, slip = _pickup_loc_wrong_pickup(env)
+    drop = 4
+    episode, outcome = handover.handover_episode(env, _ScriptedAgent(slip), task, seed, takeover=len(slip))
+    assert outcome == "recorded" and episode["seed"] == -1  # cut after the model's step
+    # the row starts where the model left: carrying the wrong object (shown in the agent's own cell)
+    assert episode["image"][0][3, 6, 0] in (5, 6, 7)  # minigrid ids of key, ball, box
+    assert episode["actions"][0] == drop
+    assert episode["terminated"] and episode["rewards"][-1] > 0  # then the bot solves the level
+    whole, outcome = handover.handover_episode(env, _ScriptedAgent([]), task, seed, takeover=0)
+    assert outcome == "recorded" and whole["seed"] == seed and drop not in whole["actions"]
+
+
+def test_handover_collection_counts_every_attempt_and_is_reproducible(tmp_path):
+    task = "babyai/pickup-loc"
+    build_model([task], preset="tiny", tokenizer=make_tokenizer([task])).save_pretrained(tmp_path / "model")
+    collectors.collect(task, "handover", episodes=6, seed=2, model=str(tmp_path / "model"), handover_steps=4)
+    card = load_card(task, "handover")
+    source = card["source"]
+    assert source["recorded"] == card["episodes"] == 6
+    assert source["attempts"] == 6 + sum(source["skipped"].values())
+    table = load_episodes(task, "handover")
+    kept_seeds = [s for s in table.dataset["seed"] if s != -1]
+    assert len(kept_seeds) == source["whole_bot_episodes"]
+    assert "--model" in card["command"] and "--handover-steps 4" in card["command"]
+    rows = [list(a) for a in table.dataset["actions"]]
+    collectors.collect(task, "handover", episodes=6, seed=2, model=str(tmp_path / "model"), handover_steps=4)
+    assert [list(a) for a in load_episodes(task, "handover").dataset["actions"]] == rows
+
+
+def test_handover_needs_a_babyai_model_with_a_head_for_the_task(tmp_path):
+    with pytest.raises(InvalidValueError, match="handover quality, which needs model="):
+        collectors.collect("babyai/pickup-loc", "handover", episodes=2)
+    with pytest.raises(InvalidValueError, match="handover quality"):
+        collectors.collect("babyai/pickup-loc", "expert", episodes=2, model="somewhere")
+    build_model(["babyai/goto-redball"], preset="tiny",
+                tokenizer=make_tokenizer(["babyai/goto-redball"])).save_pretrained(tmp_path / "model")
+    with pytest.raises(InvalidValueError, match=r"babyai/pickup-loc: the handover model .* has no head for it"):
+        collectors.collect("babyai/pickup-loc", "handover", episodes=2, model=str(tmp_path / "model"))
 
 
 def test_random_hopper_episodes_from_the_real_environment():

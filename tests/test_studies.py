@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from generalist import studies
-from generalist.errors import InvalidValueError, UnknownNameError
+from generalist.errors import InvalidValueError, MissingFileError, UnknownNameError
 from generalist.tasks import get_task
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -135,6 +135,22 @@ def test_an_atari_dataset_may_name_its_experts_epsilon(tmp_path) -> None:
     with pytest.raises(InvalidValueError, match="mujoco/hopper medium: 'epsilon' is the noise of an Atari"):
         studies.load_study(_write_study(tmp_path, data=[{"task": "mujoco/hopper", "quality": "medium",
                                                          "steps": 1000, "epsilon": 0.05}]))
+
+
+def test_handover_data_is_played_by_a_run_of_the_study_which_must_be_trained_first(tmp_path, home) -> None:
+    handover = {"task": "babyai/goto-redball", "quality": "handover", "episodes": 4, "seed": 0, "model_run": "pdit"}
+    with pytest.raises(InvalidValueError, match="handover data needs 'model_run'"):
+        studies.load_study(_write_study(tmp_path, data=[{k: v for k, v in handover.items() if k != "model_run"}]))
+    with pytest.raises(InvalidValueError, match="'model_run' names no run: 'gato'"):
+        studies.load_study(_write_study(tmp_path, data=[{**handover, "model_run": "gato"}]))
+    spec = studies.load_study(_write_study(tmp_path, data=[{**handover, "handover_steps": 5}])).data[0]
+    assert (spec.model_run, spec.handover_steps) == ("pdit", 5)
+    card = {"seed": 0, "episodes": 4, "source": {"kind": "handover", "model_steps": 5}}
+    assert spec.matches(card) and not spec.matches({**card, "source": {"kind": "handover", "model_steps": 16}})
+    study = studies.load_study(_write_study(tmp_path, data=[handover]))
+    with pytest.raises(MissingFileError, match="played by run 'pdit', which has no model at .*train it first: "
+                                               "generalist study run tiny-study --only pdit"):
+        studies.ensure_data(study, {("babyai/goto-redball", "handover")}, runs_dir=tmp_path / "runs")
 
 
 def test_a_summary_keeps_the_periodic_evaluations_beside_the_loss_curve(tmp_path) -> None:

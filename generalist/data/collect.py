@@ -6,6 +6,7 @@ and JAT did. Qualities per domain:
 | domain | quality         | source |
 |--------|-----------------|--------|
 | babyai | `expert`        | minigrid's `BabyAIBot` demonstrations |
+| babyai | `handover`      | a trained model plays, the bot takes over: DAgger-style recovery data (`generalist.data.handover`) |
 | mujoco | `medium`        | SAC behaviour policy stopped at about a third of the expert return (D4RL), rolled out |
 | mujoco | `medium-replay` | that SAC run's replay buffer up to the stopping point (D4RL) |
 | mujoco | `expert`        | the same SAC run trained longer, rolled out |
@@ -42,6 +43,7 @@ import torch
 
 from generalist import checks
 from generalist.data.behaviour import train_ppo, train_sac
+from generalist.data.handover import DEFAULT_MODEL_STEPS, HandoverCounts, handover_episodes
 from generalist.data.policies import (
     EpisodeRecorder,
     PolicySpec,
@@ -58,7 +60,7 @@ from generalist.tasks import TaskSpec, get_task
 logger = logging.getLogger(__name__)
 
 QUALITIES: dict[str, tuple[str, ...]] = {
-    "babyai": ("expert", "random"),
+    "babyai": ("expert", "handover", "random"),
     "mujoco": ("medium", "medium-replay", "expert", "random"),
     "atari": ("expert", "mixed", "random"),
 }
@@ -79,6 +81,7 @@ SIZES: dict[tuple[str, str], Size] = {
     ("babyai", "expert"): Size("episodes", 1_000, 100_000, "a tenth of the 1M bot demonstrations per level that "
                                "BabyAI's imitation-learning baselines use"),
     ("babyai", "random"): Size("episodes", 1_000, 100_000, "as babyai expert"),
+    ("babyai", "handover"): Size("episodes", 1_000, 100_000, "as babyai expert"),
     ("mujoco", "random"): Size("steps", 10_000, 1_000_000, "D4RL random (1M transitions)"),
     ("mujoco", "medium"): Size("steps", 20_000, 1_000_000, "D4RL medium (1M transitions)"),
     ("mujoco", "expert"): Size("steps", 20_000, 1_000_000, "D4RL expert (1M transitions)"),
@@ -208,7 +211,8 @@ def check_quality(task: str | TaskSpec, quality: str) -> TaskSpec:
 def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, steps: int | None = None,
             seed: int = 0, workers: int = 1, full: bool = False, max_episode_steps: int | None = None,
             epsilon: float | None = None, train_steps: int | None = None, medium_target: float | None = None,
-            learning_starts: int = 10_000, eval_every: int = 5_000, retrain: bool = False) -> Path:
+            learning_starts: int = 10_000, eval_every: int = 5_000, retrain: bool = False, model: str | None = None,
+            handover_steps: int | None = None) -> Path:
     """Collect the `quality` dataset of `task` and save it with its data card; returns its directory.
 
     Args:
@@ -224,12 +228,17 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
         eval_every: SAC's in-training evaluation interval, the granularity at which the medium
             point is found (Hopper's return can double within 5,000 steps).
         retrain: train the behaviour policy even if a saved one exists.
+        model / handover_steps: `handover` only: the trained model that plays first, and the
+            bound on its steps before the bot takes over (default `DEFAULT_MODEL_STEPS`).
     """
     task = check_quality(task, quality)
+    if (quality == "handover") != (model is not None) or (handover_steps is not None and quality != "handover"):
+        raise InvalidValueError(f"{task.name}: model= and handover_steps= are for the handover quality, which needs "
+                                f"model= (got quality {quality!r}, model {model!r})")
     if episodes is not None and steps is not None:
         raise InvalidValueError("give at most one of episodes= or steps=")
     for value, where in ((episodes, "episodes"), (steps, "steps"), (workers, "workers"),
-                         (max_episode_steps, "max_episode_steps")):  # 0 episodes would save an empty folder
+                         (max_episode_steps, "max_episode_steps"), (handover_steps, "handover_steps")):  # 0 episodes would save an empty folder
         checks.require(value, checks.optional(checks.integer(1)), f"{task.name}: {where}")
     if task.domain == "atari" and quality != "random" and epsilon is None:
         epsilon = ATARI_EPSILON[(_atari_source(task, retrain), quality)]
@@ -237,7 +246,8 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
         episodes=episodes, steps=steps, seed=seed, workers=workers, full=full, max_episode_steps=max_episode_steps,
         epsilon=epsilon if task.domain == "atari" and quality != "random" else None, train_steps=train_steps,
         **(dict(medium_target=medium_target, learning_starts=learning_starts, eval_every=eval_every)
-           if task.domain == "mujoco" and quality != "random" else {}), retrain=retrain))
+           if task.domain == "mujoco" and quality != "random" else {}), retrain=retrain, model=model,
+        handover_steps=handover_steps))
     sac = dict(medium_target=medium_target, learning_starts=learning_starts, eval_every=eval_every, restart=retrain,
                command=command)
     training = TRAINING.get((task.domain, {"medium-replay": "medium", "mixed": "expert"}.get(quality, quality)))
@@ -249,6 +259,11 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
                              "train_steps (--train-steps) and the medium target, not by episodes/steps")
         train_sac(task, seed, "medium", budget, **sac)
         return dataset_dir(task, quality)
+    if quality == "handover":
+        if workers != 1 or max_episode_steps is not None:
+            raise InvalidValueError(f"{task.name}: handover data is collected in one process over the card's time "
+                                    f"limit; workers= and max_episode_steps= do not apply")
+        return _collect_handover(task, model, episodes, steps, seed, handover_steps, command, full)
     policy, source = _policy_for(task, quality, seed, budget, epsilon, retrain, sac)
     size = SIZES[(task.domain, quality)]
     if episodes is None and steps is None:
@@ -261,6 +276,25 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
         "source": source, "seed": seed, "command": command, "workers": workers,
         "max_episode_steps": max_episode_steps or task.max_episode_steps,
         "sizes": _sizes_card(unit, requested, size)})
+
+
+def _collect_handover(task: TaskSpec, model: str, episodes: int | None, steps: int | None, seed: int,
+                      handover_steps: int | None, command: str, full: bool) -> Path:
+    """The `handover` dataset (generalist.data.handover), counted in rows; one process, since the
+    model plays every episode."""
+    if steps is not None:
+        raise InvalidValueError(f"{task.name}: handover data is sized in episodes (rows), not steps")
+    size = SIZES[(task.domain, "handover")]
+    episodes = episodes or (size.full if full else size.default)
+    model_steps = handover_steps or DEFAULT_MODEL_STEPS
+    counts = HandoverCounts()
+    rows = list(handover_episodes(task, model, episodes, seed, model_steps, counts))  # small: BabyAI rows
+    source = {"kind": "handover", "description": "a trained model plays 0..model_steps steps (uniform), then "
+              "minigrid.utils.baby_ai_bot.BabyAIBot, which watched in advising mode, finishes; only the bot's "
+              "steps are recorded", "model": str(model), "model_steps": model_steps, **counts.card()}
+    return save_episodes(task, "handover", rows, {
+        "source": source, "seed": seed, "command": command, "workers": 1, "max_episode_steps": task.max_episode_steps,
+        "sizes": _sizes_card("episodes", episodes, size)})
 
 
 def _sizes_card(unit: str, requested: int, size: Size) -> dict[str, Any]:
@@ -337,6 +371,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--eval-every", type=checks.count(1), default=5_000, help="SAC evaluation interval: the medium point's "
                         "granularity")
     parser.add_argument("--retrain", action="store_true", help="retrain the behaviour policy even if saved")
+    parser.add_argument("--model", help="handover: the trained model (directory) that plays before the bot takes over")
+    parser.add_argument("--handover-steps", type=checks.count(1), help="handover: the most steps the model plays "
+                        f"before the bot takes over (uniform from 0; default {DEFAULT_MODEL_STEPS})")
     return parser
 
 

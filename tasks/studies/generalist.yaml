@@ -13,6 +13,8 @@ data:
   - {task: babyai/putnext-local, quality: expert, episodes: 3000, seed: 0}
   - {task: babyai/goto-obj, quality: expert, episodes: 3000, seed: 0}
   - {task: babyai/goto-seq, quality: expert, episodes: 3000, seed: 0}
+  # DAgger-style recovery data: the 3,000-step PickupLoc model plays 0..16 steps, the bot finishes
+  - {task: babyai/pickup-loc, quality: handover, episodes: 3000, seed: 0, model_run: pdit-pickup-loc-3000-steps}
   - {task: mujoco/hopper, quality: medium, steps: 200000, seed: 0}
   - {task: mujoco/halfcheetah, quality: medium, steps: 200000, seed: 0}
   - {task: mujoco/walker2d, quality: medium, steps: 200000, seed: 0}
@@ -73,6 +75,8 @@ runs:
   pdit-entries17-walker2d-3000-steps: {overrides: ["mixture={mujoco/walker2d: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17], seeds: [0]}
   pdit-pong-3000-steps: {overrides: ["mixture={atari/pong: 1.0}", training.steps=3000], seeds: [0]}
   pdit-breakout-3000-steps: {overrides: ["mixture={atari/breakout: 1.0}", training.steps=3000], seeds: [0]}
+  # PickupLoc on its handover data (docs/generalist.md): does recovery data bring back the search?
+  pdit-pickup-loc-handover-3000-steps: {overrides: ["mixture={babyai/pickup-loc: 1.0}", datasets.babyai/pickup-loc=handover, training.steps=3000], seeds: [0]}
   dt-goto-redball-3000-steps: {overrides: ["mixture={babyai/goto-redball: 1.0}", training.steps=3000, model.variant=dt], seeds: [0]}
   dt-goto-local-3000-steps: {overrides: ["mixture={babyai/goto-local: 1.0}", training.steps=3000, model.variant=dt], seeds: [0]}
   dt-pickup-loc-3000-steps: {overrides: ["mixture={babyai/pickup-loc: 1.0}", training.steps=3000, model.variant=dt], seeds: [0]}
