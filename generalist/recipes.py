@@ -91,6 +91,10 @@ class TrainingSettings:
                                    "fp32 where it has not (emulated bf16 is 100x slower); or bf16, fp32 (also "
                                    "spelt `no`, Accelerate's name), fp16")
     seed: int = setting(0, checks.integer(0), "seeds the initial weights and the window sampler")
+    init_from: str | None = setting(None, checks.optional(checks.text),
+                                    "fine-tuning: a saved model directory whose weights and tokenizer start the run "
+                                    "(fresh optimiser and schedule); its tasks must be the mixture's and its model "
+                                    "settings the recipe's (null: random initial weights)")
     batching: str = setting("single_task", checks.one_of(("single_task", "mixed")),
                             "`single_task` micro-batches (one task per step; measured faster per window, "
                             "docs/data.md) or `mixed` ones")

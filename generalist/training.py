@@ -17,6 +17,10 @@ recipe.yaml, and any difference is refused (`ChangedRecipeError`, listing each c
 (optimiser settings included: the checkpoint's lr, betas and weight decay are replaced), appended
 to recipe_changes.jsonl and recipe.yaml is rewritten. Changes to `model`, `tokenizer` or the
 mixture's task set are refused even then: the checkpoint's weights cannot take them.
+
+Fine-tuning is a new run started from a saved model (`training.init_from`): its weights and
+tokenizer (with the MuJoCo normalisation statistics it was fitted with) replace the random
+initialisation and the tokenizer fit; the optimiser, schedule and step count start afresh.
 """
 from __future__ import annotations
 
@@ -91,14 +95,19 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     resume_from = latest_checkpoint(out)
 
     set_seed(run["seed"])  # the same initial weights on every rank
+    initial = load_initial_model(run["init_from"], list(weights)) if run["init_from"] else None
     if resume_from is not None:
         tokenizer = UnifiedTokenizer.from_pretrained(resume_from / "model")
+    elif initial is not None:
+        tokenizer = initial.tokenizer
     else:
         tokenizer = fit_tokenizer(recipe, tables)
     model_args = dict(recipe["model"])
     preset = model_args.pop("preset")
     model = build_model(list(weights), preset=preset, tokenizer=tokenizer,
                         task_loss_weights=recipe["loss_weights"], **model_args)
+    if initial is not None and resume_from is None:  # a resumed fine-tune has its own weights
+        copy_initial_weights(model, initial, run["init_from"])
     optimizer = make_optimizer(model, opt)
     scheduler = make_scheduler(optimizer, opt, run["steps"])
     model, optimizer, scheduler = accelerator.prepare(model, optimizer, scheduler)
@@ -316,6 +325,29 @@ def _broadcast(accelerator: Accelerator, value: float | None) -> float | None:
 def evaluate_for_card(accelerator: Accelerator, model: torch.nn.Module, recipe: dict[str, Any]) -> dict | None:
     """Final evaluation whose summary goes into the model card (main process only)."""
     return _evaluate(accelerator, model, recipe) if accelerator.is_main_process else None
+
+
+def load_initial_model(init_from: str, tasks: list[str]) -> PDiTForMultiTask:
+    """The model a fine-tuning run starts from, once its task set is known to be the mixture's."""
+    from .factory import load_model
+
+    initial = load_model(init_from, device="cpu")
+    if list(initial.config.task_names) != list(tasks):
+        raise ChangedRecipeError(f"training.init_from {init_from!r} has heads for {list(initial.config.task_names)}, "
+                                 f"but the mixture's tasks are {list(tasks)}: a fine-tune keeps the task set")
+    return initial
+
+
+def copy_initial_weights(model: PDiTForMultiTask, initial: PDiTForMultiTask, init_from: str) -> None:
+    """Every weight of `initial` into `model`, which must have the same parameters and shapes
+    (the recipe's model settings must be those the initial model was built with)."""
+    mine, theirs = model.state_dict(), initial.state_dict()
+    wrong = sorted(set(mine) ^ set(theirs)) + sorted(k for k in set(mine) & set(theirs)
+                                                     if mine[k].shape != theirs[k].shape)
+    if wrong:
+        raise ChangedRecipeError(f"training.init_from {init_from!r} was built with other model settings than the "
+                                 f"recipe's: {len(wrong)} weights differ in name or shape (first: {wrong[:3]})")
+    model.load_state_dict(theirs)
 
 
 def check_resumed_recipe(out: Path, recipe: dict[str, Any], allow_change: bool) -> dict[str, tuple[Any, Any]]:

@@ -182,3 +182,30 @@ def test_one_process_trains_recipes_of_either_precision_in_turn(home, tmp_path):
         out = tmp_path / f"run{i}-{precision}"
         train(load_recipe("quickstart", recipe_overrides(out, 2, **{"training.mixed_precision": precision})))
         assert json.loads((out / "ranks" / "rank-0.json").read_text())["mixed_precision"] == precision
+
+
+def test_a_fine_tune_starts_from_the_saved_weights_and_tokenizer(home, tmp_path):
+    """With a vanishing learning rate, a run started from a model ends with that model's weights,
+    while a run from scratch ends with its random initial ones; a fine-tune keeps the task set and
+    the model settings of the model it starts from."""
+    fp32 = {"training.mixed_precision": "fp32"}
+    trained = train(load_recipe("quickstart", recipe_overrides(tmp_path / "base", 4, **fp32)))
+    frozen = {**fp32, "optimizer.lr": 1e-30, "optimizer.weight_decay": 0.0}
+    tuned = train(load_recipe("quickstart", recipe_overrides(tmp_path / "tuned", 2, **frozen,
+                                                            **{"training.init_from": str(trained)})))
+    scratch = train(load_recipe("quickstart", recipe_overrides(tmp_path / "scratch", 2, **frozen,
+                                                              **{"training.seed": 1})))
+    base, tuned, scratch = (PDiTForMultiTask.from_pretrained(p) for p in (trained, tuned, scratch))
+    def same(a, b):
+        return all(torch.allclose(tensor, b.state_dict()[name], rtol=0, atol=1e-20) for name, tensor in a.state_dict().items())
+
+    assert same(base, tuned) and not same(base, scratch)
+    assert tuned.tokenizer.to_dict() == base.tokenizer.to_dict()
+    from generalist.errors import ChangedRecipeError
+
+    with pytest.raises(ChangedRecipeError, match="has heads for .* but the mixture's tasks are"):
+        train(load_recipe("quickstart", recipe_overrides(tmp_path / "one", 2, **{
+            "training.init_from": str(trained), "mixture": {"babyai/goto-redball": 1.0}})))
+    with pytest.raises(ChangedRecipeError, match="other model settings than the recipe's"):
+        train(load_recipe("quickstart", recipe_overrides(tmp_path / "wide", 2, **{
+            "training.init_from": str(trained), "model.decider_width": 64})))
