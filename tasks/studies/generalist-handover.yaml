@@ -1,0 +1,41 @@
+name: generalist-handover
+description: >
+  DAgger-style fine-tuning of the 3x generalist (`generalist-entries17-33000-steps`, the generalist
+  study's run, trained here again if its model is absent): that model plays each BabyAI level for
+  a random number of steps, minigrid's bot takes over and finishes (`handover` data,
+  generalist.data.handover), and the model is fine-tuned on the same eleven-task mixture with the
+  BabyAI datasets swapped for their handover data (MuJoCo `medium` and Atari `expert` data
+  unchanged). The harness on the cards' seeds and first target, 20 episodes per task, greedy, last
+  checkpoint, on BabyAI and MuJoCo (Atari's data does not change, and the base model plays it at
+  random level: Breakout's harness alone takes about 28 minutes here).
+recipe: generalist
+data:
+  - {task: babyai/goto-redball, quality: expert, episodes: 3000, seed: 0}
+  - {task: babyai/goto-local, quality: expert, episodes: 3000, seed: 0}
+  - {task: babyai/pickup-loc, quality: expert, episodes: 3000, seed: 0}
+  - {task: babyai/putnext-local, quality: expert, episodes: 3000, seed: 0}
+  - {task: babyai/goto-obj, quality: expert, episodes: 3000, seed: 0}
+  - {task: babyai/goto-seq, quality: expert, episodes: 3000, seed: 0}
+  - {task: mujoco/hopper, quality: medium, steps: 200000, seed: 0}
+  - {task: mujoco/halfcheetah, quality: medium, steps: 200000, seed: 0}
+  - {task: mujoco/walker2d, quality: medium, steps: 200000, seed: 0}
+  - {task: atari/pong, quality: expert, steps: 120000, seed: 0}
+  - {task: atari/breakout, quality: expert, steps: 120000, seed: 0}
+  # the model plays up to about twice the bot's mean episode length (16 at least)
+  - {task: babyai/goto-redball, quality: handover, episodes: 3000, seed: 0, model_run: generalist-entries17-33000-steps}
+  - {task: babyai/goto-local, quality: handover, episodes: 3000, seed: 0, model_run: generalist-entries17-33000-steps}
+  - {task: babyai/pickup-loc, quality: handover, episodes: 3000, seed: 0, model_run: generalist-entries17-33000-steps}
+  - {task: babyai/putnext-local, quality: handover, episodes: 3000, seed: 0, model_run: generalist-entries17-33000-steps, handover_steps: 32}
+  - {task: babyai/goto-obj, quality: handover, episodes: 3000, seed: 0, model_run: generalist-entries17-33000-steps}
+  - {task: babyai/goto-seq, quality: handover, episodes: 3000, seed: 0, model_run: generalist-entries17-33000-steps, handover_steps: 64}
+evaluation:
+  tasks: [babyai/goto-redball, babyai/goto-local, babyai/pickup-loc, babyai/putnext-local, babyai/goto-obj, babyai/goto-seq, mujoco/hopper, mujoco/halfcheetah, mujoco/walker2d]
+  episodes: 20
+runs:
+  # the generalist study's 3x run, the model that plays the handover data (290 min here)
+  generalist-entries17-33000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=33000], seeds: [0]}
+  # 3,000 more steps from it, BabyAI on handover data
+  handover-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, datasets.babyai=handover], seeds: [0]}
+  # the control: 3,000 more steps from it on the unchanged data
+  expert-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model], seeds: [0]}
+table: {kind: scores}
