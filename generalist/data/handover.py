@@ -23,6 +23,7 @@ resets and draws k from `episode_seed(seed, i)`, and the model acts greedily.
 """
 from __future__ import annotations
 
+import logging
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -37,6 +38,9 @@ from generalist.envs import make_env
 from generalist.errors import InvalidValueError
 from generalist.tasks import TaskSpec
 
+logger = logging.getLogger(__name__)
+#: Rows between two progress lines in the log (a long level takes minutes per few hundred rows).
+LOG_EVERY = 250
 #: Default bound on the model's steps before the bot takes over (PickupLoc's bot finishes in
 #: about 8 steps, GoToSeq's in about 90: 16 covers the first mistakes of the short levels).
 DEFAULT_MODEL_STEPS = 16
@@ -127,4 +131,6 @@ def handover_episodes(task: TaskSpec, model_dir: str | Path, episodes: int, seed
         counts.recorded += 1
         counts.whole_bot_episodes += int(takeover == 0)
         counts.takeover_steps.append(takeover)
+        if counts.recorded % LOG_EVERY == 0 or counts.recorded == episodes:
+            logger.info("%s handover: %d / %d rows (%d attempts)", task.name, counts.recorded, episodes, counts.attempts)
         yield episode
