@@ -35,7 +35,7 @@ runs:
   # the generalist study's 3x run, the model that plays the handover data (290 min here)
   generalist-entries17-33000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=33000], seeds: [0]}
   # 3,000 more steps from it, BabyAI on handover data
-  handover-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, datasets.babyai=handover], seeds: [0]}
+  handover-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, datasets.babyai=handover], seeds: [0, 1]}
   # the control: 3,000 more steps from it on the unchanged data
-  expert-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model], seeds: [0]}
+  expert-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model], seeds: [0, 1]}
 table: {kind: scores}
