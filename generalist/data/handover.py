@@ -14,7 +14,8 @@ labelling is a handover, so every recorded action is one that was actually taken
 3. from step k the bot acts until the episode ends, and only these steps are recorded: the row
    starts at the state the model left. With k = 0 the row is a whole bot episode from its reset
    (its `seed` is kept); a row cut at k > 0 has `seed` -1, as the schema marks episodes that
-   a seed alone cannot regenerate.
+   a seed alone cannot regenerate. Its timesteps start at 0 in training, though the episode is at
+   step k there: the schema has no first-step field yet (docs/data.md names this flaw).
 
 Episodes the model ends itself before step k have no bot action to learn and are not recorded;
 episodes where the bot cannot plan (it raises on a box the model opened) are not recorded
