@@ -7,7 +7,8 @@ description: >
   BabyAI datasets swapped for their handover data (MuJoCo `medium` and Atari `expert` data
   unchanged). The harness on the cards' seeds and first target, 20 episodes per task, greedy, last
   checkpoint, on BabyAI and MuJoCo (Atari's data does not change, and the base model plays it at
-  random level: Breakout's harness alone takes about 28 minutes here).
+  random level: Breakout's harness alone takes about 28 minutes here). A second fine-tuning lever
+  beside it: Walker2d, the one task below 90% of its reference, sampled three times as often.
 recipe: generalist
 data:
   - {task: babyai/goto-redball, quality: expert, episodes: 3000, seed: 0}
@@ -38,4 +39,6 @@ runs:
   handover-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, datasets.babyai=handover], seeds: [0, 1]}
   # the control: 3,000 more steps from it on the unchanged data
   expert-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model], seeds: [0, 1]}
+  # a second fine-tuning lever, for the task below 90% of its reference: Walker2d sampled 3x as often, unchanged data
+  walker2d-weight3-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, "mixture={babyai/goto-redball: 1.0, babyai/goto-local: 1.0, babyai/pickup-loc: 1.0, babyai/putnext-local: 1.0, babyai/goto-obj: 1.0, babyai/goto-seq: 1.0, mujoco/hopper: 1.0, mujoco/halfcheetah: 1.0, mujoco/walker2d: 3.0, atari/pong: 1.0, atari/breakout: 1.0}"], seeds: [0, 1]}
 table: {kind: scores}
