@@ -38,7 +38,7 @@ runs:
   # 3,000 more steps from it, BabyAI on handover data
   handover-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, datasets.babyai=handover], seeds: [0, 1]}
   # the control: 3,000 more steps from it on the unchanged data
-  expert-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model], seeds: [0, 1]}
+  expert-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model], seeds: [0, 1, 2]}
   # a second fine-tuning lever, for the task below 90% of its reference: Walker2d sampled 3x as often, unchanged data
-  walker2d-weight3-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, "mixture={babyai/goto-redball: 1.0, babyai/goto-local: 1.0, babyai/pickup-loc: 1.0, babyai/putnext-local: 1.0, babyai/goto-obj: 1.0, babyai/goto-seq: 1.0, mujoco/hopper: 1.0, mujoco/halfcheetah: 1.0, mujoco/walker2d: 3.0, atari/pong: 1.0, atari/breakout: 1.0}"], seeds: [0, 1]}
+  walker2d-weight3-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, "mixture={babyai/goto-redball: 1.0, babyai/goto-local: 1.0, babyai/pickup-loc: 1.0, babyai/putnext-local: 1.0, babyai/goto-obj: 1.0, babyai/goto-seq: 1.0, mujoco/hopper: 1.0, mujoco/halfcheetah: 1.0, mujoco/walker2d: 3.0, atari/pong: 1.0, atari/breakout: 1.0}"], seeds: [0, 1, 2]}
 table: {kind: scores}
