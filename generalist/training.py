@@ -95,7 +95,8 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     resume_from = latest_checkpoint(out)
 
     set_seed(run["seed"])  # the same initial weights on every rank
-    initial = load_initial_model(run["init_from"], list(weights)) if run["init_from"] else None
+    # a fine-tune's start; a resumed fine-tune takes its weights and tokenizer from its checkpoint
+    initial = load_initial_model(run["init_from"], list(weights)) if run["init_from"] and resume_from is None else None
     if resume_from is not None:
         tokenizer = UnifiedTokenizer.from_pretrained(resume_from / "model")
     elif initial is not None:
@@ -106,7 +107,7 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     preset = model_args.pop("preset")
     model = build_model(list(weights), preset=preset, tokenizer=tokenizer,
                         task_loss_weights=recipe["loss_weights"], **model_args)
-    if initial is not None and resume_from is None:  # a resumed fine-tune has its own weights
+    if initial is not None:
         copy_initial_weights(model, initial, run["init_from"])
     optimizer = make_optimizer(model, opt)
     scheduler = make_scheduler(optimizer, opt, run["steps"])

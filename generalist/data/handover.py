@@ -55,14 +55,16 @@ class HandoverCounts:
     """What happened to every attempted episode, for the data card."""
 
     attempts: int = 0
-    recorded: int = 0
-    whole_bot_episodes: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
-    takeover_steps: list[int] = field(default_factory=list)
+    takeover_steps: list[int] = field(default_factory=list)  # one per recorded row
+
+    @property
+    def recorded(self) -> int:
+        return len(self.takeover_steps)
 
     def card(self) -> dict[str, Any]:
         steps = np.asarray(self.takeover_steps or [0])
-        return {"attempts": self.attempts, "recorded": self.recorded, "whole_bot_episodes": self.whole_bot_episodes,
+        return {"attempts": self.attempts, "recorded": self.recorded, "whole_bot_episodes": self.takeover_steps.count(0),
                 "skipped": dict(sorted(self.skipped.items())), "mean_takeover_step": round(float(steps.mean()), 3)}
 
 
@@ -129,8 +131,6 @@ def handover_episodes(task: TaskSpec, model_dir: str | Path, episodes: int, seed
         if episode is None:
             counts.skipped[outcome] += 1
             continue
-        counts.recorded += 1
-        counts.whole_bot_episodes += int(takeover == 0)
         counts.takeover_steps.append(takeover)
         if counts.recorded % LOG_EVERY == 0 or counts.recorded == episodes:
             logger.info("%s handover: %d / %d rows (%d attempts)", task.name, counts.recorded, episodes, counts.attempts)
