@@ -1,8 +1,8 @@
 name: generalist-babyai-data
 description: >
   The data lever on the 3x generalist (`generalist-entries17-33000-steps`, the generalist study's
-  run, trained here again if its model is absent). That run saw each BabyAI level's 3000 bot
-  episodes (14,800 to 36,100 steps on the five short levels) about a hundred times over; here it is
+  run, trained here again if its model is absent). That run had every step of each short BabyAI
+  level's 3000 bot episodes (14,800 to 36,100 steps) in its loss 40 to 100 times; here it is
   fine-tuned 3,000 steps on the same eleven-task mixture with every BabyAI level's bot data four
   times as large, 12000 episodes (MuJoCo `medium` and Atari `expert` data unchanged). Its control
   is generalist-handover's `expert-3000-steps`, the same fine-tune on the 3000-episode data. The
