@@ -20,7 +20,8 @@ mixture's task set are refused even then: the checkpoint's weights cannot take t
 
 Fine-tuning is a new run started from a saved model (`training.init_from`): its weights and
 tokenizer (with the MuJoCo normalisation statistics it was fitted with) replace the random
-initialisation and the tokenizer fit; the optimiser, schedule and step count start afresh.
+initialisation and the tokenizer fit; the optimiser, schedule and step count start afresh. A
+fine-tune may add the observation shortcut (`copy_initial_weights`), starting with no effect.
 """
 from __future__ import annotations
 
@@ -341,14 +342,27 @@ def load_initial_model(init_from: str, tasks: list[str]) -> PDiTForMultiTask:
 
 def copy_initial_weights(model: PDiTForMultiTask, initial: PDiTForMultiTask, init_from: str) -> None:
     """Every weight of `initial` into `model`, which must have the same parameters and shapes
-    (the recipe's model settings must be those the initial model was built with)."""
+    (the recipe's model settings must be those the initial model was built with).
+
+    One addition is allowed: `model.observation_shortcut` on a model trained without it. The
+    fine-tune then starts as the function of `initial`: the ungated shortcut's maps start at zero
+    (they still get gradients, from their inputs), the gated one's gates start at 0 and its maps
+    keep their random initialisation (zero maps behind closed gates would get no gradient)."""
     mine, theirs = model.state_dict(), initial.state_dict()
-    wrong = sorted(set(mine) ^ set(theirs)) + sorted(k for k in set(mine) & set(theirs)
-                                                     if mine[k].shape != theirs[k].shape)
+    added = sorted(set(mine) - set(theirs))
+    adds_shortcut = (model.observation_shortcut is not None and initial.observation_shortcut is None
+                     and all(name.startswith("observation_shortcut.") for name in added))
+    wrong = ([] if adds_shortcut else added) + sorted(set(theirs) - set(mine)) + sorted(
+        k for k in set(mine) & set(theirs) if mine[k].shape != theirs[k].shape)
     if wrong:
         raise ChangedRecipeError(f"training.init_from {init_from!r} was built with other model settings than the "
                                  f"recipe's: {len(wrong)} weights differ in name or shape (first: {wrong[:3]})")
-    model.load_state_dict(theirs)
+    model.load_state_dict(theirs, strict=not adds_shortcut)
+    if adds_shortcut and model.observation_shortcut.gate is None:
+        with torch.no_grad():
+            for linear in model.observation_shortcut.linear:
+                linear.weight.zero_()
+                linear.bias.zero_()
 
 
 def check_resumed_recipe(out: Path, recipe: dict[str, Any], allow_change: bool) -> dict[str, tuple[Any, Any]]:
