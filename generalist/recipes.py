@@ -94,7 +94,9 @@ class TrainingSettings:
     init_from: str | None = setting(None, checks.optional(checks.text),
                                     "fine-tuning: a saved model directory whose weights and tokenizer start the run "
                                     "(fresh optimiser and schedule); its tasks must be the mixture's and its model "
-                                    "settings the recipe's (null: random initial weights)")
+                                    "settings the recipe's, except that `model.observation_shortcut` may be added: "
+                                    "it starts with no effect, so the run starts as the loaded model "
+                                    "(null: random initial weights)")
     batching: str = setting("single_task", checks.one_of(("single_task", "mixed")),
                             "`single_task` micro-batches (one task per step; measured faster per window, "
                             "docs/data.md) or `mixed` ones")
@@ -141,6 +143,11 @@ class RecipeSettings:
     mixture: str | dict[str, float] = setting("one-per-domain", _mixture,
                                               "a mixture name (tasks/mixtures/<name>.yaml) or an inline "
                                               "{task: weight} mapping")
+    reweight: dict[str, float] = setting({}, None,
+                                         "{task: weight} replacing those tasks' weights in `mixture` (the file's own "
+                                         "weights, before normalising), e.g. `--set reweight.mujoco/walker2d=3`; each "
+                                         "must be a task of the mixture",
+                                         free=True)
     datasets: dict[str, str] = setting({"default": "expert"}, None,
                                        "dataset quality per task or per domain (`mujoco: medium`); a task's own key wins, "
                                        "then its domain's, then `default`",
@@ -300,7 +307,7 @@ def validate_recipe(recipe: dict[str, Any]) -> None:
 
 
 def mixture_weights(recipe: dict[str, Any]) -> dict[str, float]:
-    """Task -> sampling weight (normalised), from the recipe's mixture."""
+    """Task -> sampling weight (normalised), from the recipe's mixture and its `reweight`."""
     mixture = recipe["mixture"]
     if isinstance(mixture, dict):
         for task, w in mixture.items():
@@ -308,9 +315,17 @@ def mixture_weights(recipe: dict[str, Any]) -> dict[str, float]:
         weights = {get_task(task).name: float(w) for task, w in mixture.items()}
         if not weights:
             raise InvalidValueError(f"recipe mixture {mixture} must give every task a positive weight")
-        total = sum(weights.values())
-        return {task: w / total for task, w in weights.items()}
-    return load_mixture(mixture)
+    else:
+        weights = load_mixture(mixture, normalise=False)
+    reweight = recipe.get("reweight", {})  # absent from the recipe.yaml of runs older than the key
+    checks.require(reweight, checks.mapping_of(checks.number(0.0, low_open=True)), "recipe key 'reweight'")
+    for task, w in reweight.items():
+        if task not in weights:
+            raise UnknownNameError(f"recipe key 'reweight.{task}' names a task that is not in the mixture "
+                                   f"{list(weights)}")
+        weights[task] = float(w)
+    total = sum(weights.values())
+    return {task: w / total for task, w in weights.items()}
 
 
 def dataset_quality(recipe: dict[str, Any], task: str) -> str:

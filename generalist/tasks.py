@@ -394,8 +394,9 @@ def list_mixtures() -> list[str]:
     return sorted(p.stem for p in (spec_dir("tasks") / "mixtures").glob("*.yaml"))
 
 
-def load_mixture(name_or_path: str | Path) -> dict[str, float]:
-    """Task weights of a mixture, normalised to sum to 1, in the file's order.
+def load_mixture(name_or_path: str | Path, normalise: bool = True) -> dict[str, float]:
+    """Task weights of a mixture, normalised to sum to 1 (or as the file writes them, with
+    `normalise=False`), in the file's order.
 
     `name_or_path` is a mixture name (`tasks/mixtures/<name>.yaml`) or a path to a YAML file with
     `name` and `tasks: {task_name: weight}`. Every task must be a known card and every weight a
@@ -422,5 +423,5 @@ def load_mixture(name_or_path: str | Path) -> dict[str, float]:
     f.done()
     if not out:
         raise f.error("tasks", "must name at least one task")
-    total = sum(out.values())
+    total = sum(out.values()) if normalise else 1.0
     return {task: weight / total for task, weight in out.items()}

@@ -129,6 +129,22 @@ def test_dataset_quality_is_the_tasks_own_then_its_domains_then_the_default():
         load_recipe("quickstart", ["datasets.mujco=medium"])
 
 
+def test_reweight_replaces_named_tasks_weights_in_the_mixture_before_normalising():
+    from generalist.errors import InvalidValueError, UnknownNameError
+    from generalist.recipes import mixture_weights
+
+    weights = mixture_weights(load_recipe("generalist", ["reweight.mujoco/walker2d=3"]))
+    assert len(weights) == 11 and weights["mujoco/walker2d"] == pytest.approx(3 / 13)
+    assert all(w == pytest.approx(1 / 13) for task, w in weights.items() if task != "mujoco/walker2d")
+    inline = mixture_weights(load_recipe("quickstart", ["mixture={babyai/goto-redball: 2, mujoco/hopper: 2}",
+                                                        "reweight.mujoco/hopper=6"]))
+    assert inline == {"babyai/goto-redball": pytest.approx(0.25), "mujoco/hopper": pytest.approx(0.75)}
+    with pytest.raises(UnknownNameError, match=r"'reweight.mujoco/walker2d' names a task that is not in the mixture"):
+        load_recipe("quickstart", ["reweight.mujoco/walker2d=3"])
+    with pytest.raises(InvalidValueError, match="reweight"):
+        load_recipe("generalist", ["reweight.mujoco/walker2d=0"])
+
+
 def test_recipe_with_missing_dataset_fails_before_training(tmp_path, monkeypatch):
     monkeypatch.setenv("GENERALIST_HOME", str(tmp_path / "empty"))
     with pytest.raises(FileNotFoundError, match=r"mujoco/hopper/random.*generalist collect"):

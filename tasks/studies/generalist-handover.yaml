@@ -41,12 +41,12 @@ runs:
   # the control: 3,000 more steps from it on the unchanged data
   expert-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model], seeds: [0, 1, 2]}
   # a second fine-tuning lever, for the task below 90% of its reference: Walker2d sampled 3x as often, unchanged data
-  walker2d-weight3-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, &walker2d-weight3 "mixture={babyai/goto-redball: 1.0, babyai/goto-local: 1.0, babyai/pickup-loc: 1.0, babyai/putnext-local: 1.0, babyai/goto-obj: 1.0, babyai/goto-seq: 1.0, mujoco/hopper: 1.0, mujoco/halfcheetah: 1.0, mujoco/walker2d: 3.0, atari/pong: 1.0, atari/breakout: 1.0}"], seeds: [0, 1, 2]}
+  walker2d-weight3-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, reweight.mujoco/walker2d=3], seeds: [0, 1, 2]}
   # the same at a third of the learning rate: the fine-tunes at 1e-3 cost Hopper (59.4 at the start,
   # 44.4 and 40.4 after), so a gentler step may keep what the start model has while Walker2d gains
-  walker2d-weight3-lr3e-4-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, optimizer.lr=3.0e-4, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, *walker2d-weight3], seeds: [0, 1, 2]}
+  walker2d-weight3-lr3e-4-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, optimizer.lr=3.0e-4, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, reweight.mujoco/walker2d=3], seeds: [0, 1, 2]}
   # the dose: Walker2d sampled five times as often (5/15 of the batches) at lr 1e-3
-  walker2d-weight5-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, "mixture={babyai/goto-redball: 1.0, babyai/goto-local: 1.0, babyai/pickup-loc: 1.0, babyai/putnext-local: 1.0, babyai/goto-obj: 1.0, babyai/goto-seq: 1.0, mujoco/hopper: 1.0, mujoco/halfcheetah: 1.0, mujoco/walker2d: 5.0, atari/pong: 1.0, atari/breakout: 1.0}"], seeds: [0, 1, 2]}
+  walker2d-weight5-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, reweight.mujoco/walker2d=5], seeds: [0, 1, 2]}
   # how the observation reaches the decider: the observation shortcut (beyond the paper; on
   # PutNextLocal alone it took `pdit` from 0.10 to 0.32 success, docs/babyai.md) added to the 3x
   # model, starting with no effect (its maps at zero), 3,000 steps on the unchanged data
