@@ -9,7 +9,7 @@ description: >
   checkpoint, on BabyAI and MuJoCo (Atari's data does not change, and the base model plays it at
   random level: Breakout's harness alone takes about 28 minutes here). A second fine-tuning lever
   beside it: Walker2d, the one task below 90% of its reference, sampled three times as often (at
-  lr 1e-3 and at 3e-4), and five times. A third: the observation shortcut added to the model.
+  lr 1e-3 and at 3e-4, and for 6,000 steps), and five times. A third: the observation shortcut added to the model.
 recipe: generalist
 data:
   - {task: babyai/goto-redball, quality: expert, episodes: 3000, seed: 0}
@@ -47,6 +47,8 @@ runs:
   walker2d-weight3-lr3e-4-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, optimizer.lr=3.0e-4, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, reweight.mujoco/walker2d=3], seeds: [0, 1, 2]}
   # the dose: Walker2d sampled five times as often (5/15 of the batches) at lr 1e-3
   walker2d-weight5-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, reweight.mujoco/walker2d=5], seeds: [0, 1, 2]}
+  # the weight-3 lever for twice the steps: Walker2d gets about 1,400 more steps instead of 700
+  walker2d-weight3-6000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=6000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, reweight.mujoco/walker2d=3], seeds: [0, 1, 2]}
   # how the observation reaches the decider: the observation shortcut (beyond the paper; on
   # PutNextLocal alone it took `pdit` from 0.10 to 0.32 success, docs/babyai.md) added to the 3x
   # model, starting with no effect (its maps at zero), 3,000 steps on the unchanged data
