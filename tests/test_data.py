@@ -125,12 +125,14 @@ def test_handover_bot_drops_the_wrong_object_the_model_picked_up():
     drop = 4
     episode, outcome = handover.handover_episode(env, _ScriptedAgent(slip), task, seed, takeover=len(slip))
     assert outcome == "recorded" and episode["seed"] == -1  # cut after the model's step
+    assert episode["first_step"] == len(slip)  # its timesteps continue the model's steps
     # the row starts where the model left: carrying the wrong object (shown in the agent's own cell)
     assert episode["image"][0][3, 6, 0] in (5, 6, 7)  # minigrid ids of key, ball, box
     assert episode["actions"][0] == drop
     assert episode["terminated"] and episode["rewards"][-1] > 0  # then the bot solves the level
     whole, outcome = handover.handover_episode(env, _ScriptedAgent([]), task, seed, takeover=0)
     assert outcome == "recorded" and whole["seed"] == seed and drop not in whole["actions"]
+    assert whole["first_step"] == 0
 
 
 def test_handover_collection_counts_every_attempt_and_is_reproducible(tmp_path):
@@ -432,6 +434,14 @@ def test_validation_missing_column():
         load_episodes(task, "random")
 
 
+def test_validation_negative_first_step():
+    rows = _hopper_rows()
+    rows[1]["first_step"] = -3
+    write_raw("mujoco/hopper", "random", rows, features(get_task("mujoco/hopper")))
+    with pytest.raises(DatasetValidationError, match=f"{HOPPER} 'first_step': -3; expected a step count >= 0"):
+        load_episodes("mujoco/hopper", "random")
+
+
 def test_validation_wrong_dtype():
     task = get_task("mujoco/hopper")
     feats = features(task)
@@ -474,6 +484,26 @@ def test_windows_return_to_go_and_left_padding_on_a_hand_made_episode():
                 assert steps[k] == 0 and windows["returns_to_go"][i, k] == 0 and not windows["actions"][i, k].any()
                 assert not windows["observations"]["state"][i, k].any()
     assert seen == set(rtg_ep0)
+
+
+def test_a_rows_timesteps_start_at_its_first_step_and_older_datasets_start_at_0():
+    """A handover row cut at step k trains on timesteps k, k+1, ... (the harness's); a dataset
+    written before the `first_step` column existed reads as starting at 0."""
+    cut = dict(hopper_episode(4), first_step=7)
+    windows = WindowSampler({"mujoco/hopper": _table([cut])}, context_length=3, batch_size=200, seed=0).batch(0)
+    sub = windows["mujoco/hopper"]
+    for mask, steps, state in zip(sub["attention_mask"], sub["timesteps"], sub["observations"]["state"][..., 0]):
+        assert (steps[mask] == state[mask] + 7).all() and (steps[~mask] == 0).all()
+    task = get_task("mujoco/hopper")
+    rows = _hopper_rows()
+    for row in rows:
+        del row["first_step"]
+    feats = features(task)
+    del feats["first_step"]
+    write_raw(task.name, "random", rows, feats)
+    old = load_episodes(task, "random")
+    sub = WindowSampler({task.name: old}, context_length=3, batch_size=50, seed=0).batch(0)[task.name]
+    assert (sub["timesteps"] == np.where(sub["attention_mask"], sub["observations"]["state"][..., 0], 0)).all()
 
 
 def test_timesteps_are_drawn_uniformly_across_episodes():

@@ -14,8 +14,9 @@ labelling is a handover, so every recorded action is one that was actually taken
 3. from step k the bot acts until the episode ends, and only these steps are recorded: the row
    starts at the state the model left. With k = 0 the row is a whole bot episode from its reset
    (its `seed` is kept); a row cut at k > 0 has `seed` -1, as the schema marks episodes that
-   a seed alone cannot regenerate. Its timesteps start at 0 in training, though the episode is at
-   step k there: the schema has no first-step field yet (docs/data.md names this flaw).
+   a seed alone cannot regenerate. Its `first_step` is k, so its timesteps in training continue
+   from the model's k steps, as the harness's do. (Handover data written before that column
+   existed reads as starting at 0: docs/data.md.)
 
 Episodes the model ends itself before step k have no bot action to learn and are not recorded;
 episodes where the bot cannot plan (it raises on a box the model opened) are not recorded
@@ -102,8 +103,8 @@ def handover_episode(env: Any, agent: Any, task: TaskSpec, seed: int, takeover: 
     except (AssertionError, DisappearedBoxError) as error:  # the bot's planner gives up on such states
         return None, f"bot could not plan ({type(error).__name__})"
     row_seed = seed if takeover == 0 else -1
-    return make_episode(task, observations, actions, rewards, terminated, truncated and not terminated, row_seed), \
-        "recorded"
+    return make_episode(task, observations, actions, rewards, terminated, truncated and not terminated, row_seed,
+                        first_step=takeover), "recorded"
 
 
 def handover_episodes(task: TaskSpec, model_dir: str | Path, episodes: int, seed: int, model_steps: int,

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from generalist.data.schema import EPISODE_OBSERVATION_COLUMNS, OBSERVATION_COLUMNS
+from generalist.data.schema import EPISODE_OBSERVATION_COLUMNS, OBSERVATION_COLUMNS, first_steps
 from generalist.data.storage import EpisodeTable
 from generalist.tasks import TaskSpec, get_task
 
@@ -81,6 +81,7 @@ class _TaskWindows:
         self.observations = {c: table.steps(c) for c in OBSERVATION_COLUMNS[task.domain]}
         self.episode_observations = {c: table.episode_values(c) for c in EPISODE_OBSERVATION_COLUMNS[task.domain]}
         self.returns_to_go = returns_to_go(table.steps("rewards").to_numpy(), self.actions.offsets)
+        self.first_steps = first_steps(table)  # a handover row's timesteps continue the model's steps
         # Observations have one more step per episode than actions: step t of episode e is
         # observation number obs_offsets[e] + t.
         self.obs_offsets = self.actions.offsets + np.arange(len(self.actions.offsets))
@@ -111,8 +112,9 @@ class _TaskWindows:
         actions[~valid] = 0
         rtg = self.returns_to_go[action_index]
         rtg[~valid] = 0.0
+        timesteps = np.where(valid, t + self.first_steps[episode][:, None], 0)
         return {"observations": observations, "actions": actions, "returns_to_go": rtg,
-                "timesteps": t.astype(np.int64), "attention_mask": valid}
+                "timesteps": timesteps.astype(np.int64), "attention_mask": valid}
 
 
 class WindowSampler:

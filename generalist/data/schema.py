@@ -5,6 +5,10 @@ One row per episode (docs/data.md, "Episode schema"). An episode of T steps stor
 bootstrap from it) and T actions and rewards. `terminated` / `truncated` say how the episode
 ended; only its last step can end it. `seed` is the `reset` seed that produced the episode (-1
 when unknown, e.g. episodes cut from a replay buffer), so single episodes can be regenerated.
+`first_step` is the environment's step count at the row's first observation: 0 for a row
+recorded from its reset, k for a handover row whose bot took over at step k, so the timesteps a
+model is trained on are the ones the harness shows it. Datasets written before the column existed
+lack it, and their rows read as starting at 0 (`first_steps`).
 
 | domain | observation columns (T + 1 rows)          | episode columns |
 |--------|-------------------------------------------|-----------------|
@@ -13,7 +17,7 @@ when unknown, e.g. episodes cut from a replay buffer), so single episodes can be
 | babyai | `image` uint8 [7, 7, 3], `direction` int64 | `mission` str   |
 
 plus `actions` (int64 [T] or float32 [T, A]), `rewards` float32 [T] and the episode columns
-`terminated`, `truncated` (bool) and `seed` (int64) in every domain. BabyAI's mission is fixed
+`terminated`, `truncated` (bool), `seed` and `first_step` (int64) in every domain. BabyAI's mission is fixed
 for an episode, so it is stored once instead of T + 1 times.
 
 Validation never drops, clips or repairs anything: a bad episode is a bug in a collector, and
@@ -47,6 +51,8 @@ EPISODE_OBSERVATION_COLUMNS: dict[str, tuple[str, ...]] = {"atari": (), "mujoco"
 TRANSITION_COLUMNS: tuple[str, ...] = ("actions", "rewards")
 #: Scalar columns describing the episode as a whole.
 EPISODE_COLUMNS: tuple[str, ...] = ("terminated", "truncated", "seed")
+#: The episode column newer datasets add (module docstring); its absence means every row starts at 0.
+FIRST_STEP = "first_step"
 
 #: An episode as collectors build it and `save_episodes` writes it: column name -> value.
 Episode = dict[str, Any]
@@ -89,12 +95,14 @@ def features(task: TaskSpec) -> datasets.Features:
     out["terminated"] = datasets.Value("bool")
     out["truncated"] = datasets.Value("bool")
     out["seed"] = datasets.Value("int64")
+    out[FIRST_STEP] = datasets.Value("int64")
     return datasets.Features(out)
 
 
 def make_episode(task: TaskSpec, observations: list[Mapping[str, Any]], actions: list[Any], rewards: list[float],
-                 terminated: bool, truncated: bool, seed: int) -> Episode:
-    """Stack a rollout's raw observation dicts (T + 1 of them) and T actions/rewards into an Episode."""
+                 terminated: bool, truncated: bool, seed: int, first_step: int = 0) -> Episode:
+    """Stack a rollout's raw observation dicts (T + 1 of them) and T actions/rewards into an
+    Episode whose first observation was seen at the environment's step `first_step`."""
     spec = task.raw_observation_spec()
     episode: Episode = {}
     for name in OBSERVATION_COLUMNS[task.domain]:
@@ -104,15 +112,22 @@ def make_episode(task: TaskSpec, observations: list[Mapping[str, Any]], actions:
     action_dtype = np.int64 if task.action_space.kind == "discrete" else np.float32
     episode["actions"] = np.asarray(actions, dtype=action_dtype)
     episode["rewards"] = np.asarray(rewards, dtype=np.float32)
-    episode.update(terminated=bool(terminated), truncated=bool(truncated), seed=int(seed))
+    episode.update(terminated=bool(terminated), truncated=bool(truncated), seed=int(seed), first_step=int(first_step))
     return episode
+
+
+def first_steps(table: EpisodeTable) -> np.ndarray:
+    """Each episode's `first_step` (int64 [episodes]); zeros for a dataset older than the column."""
+    if FIRST_STEP not in table.column_names:
+        return np.zeros(table.num_episodes, dtype=np.int64)
+    return np.asarray(table.episode_values(FIRST_STEP), dtype=np.int64)
 
 
 def validate(table: EpisodeTable, task: TaskSpec) -> None:
     """Raise DatasetValidationError unless `table` holds well-formed episodes of `task`.
 
-    Checks, in order: every column present with its dtype and step shape; no missing values; at
-    least one episode and one step per episode; T + 1 observations and T rewards per T actions;
+    Checks, in order: every column present with its dtype and step shape (`first_step` may be
+    absent, and is >= 0 where present); no missing values; at least one episode and one step per episode; T + 1 observations and T rewards per T actions;
     finite floats; actions inside the task's action space; BabyAI grid ids and directions inside
     the ranges the tokenizer accepts (minigrid's ids), so a bad byte fails here, not mid-run in the
     sampler. Works on the memory-mapped step arrays, so the cost is one pass over the float and
@@ -128,6 +143,17 @@ def validate(table: EpisodeTable, task: TaskSpec) -> None:
         missing = table.null_episodes(column)
         if missing.size:
             raise DatasetValidationError(name, int(missing[0]), column, "value is missing (null)")
+    if FIRST_STEP in table.column_names:  # optional: datasets older than the column lack it
+        if table.features[FIRST_STEP] != expected[FIRST_STEP]:
+            raise DatasetValidationError(name, None, FIRST_STEP,
+                                         f"has type {table.features[FIRST_STEP]}, expected {expected[FIRST_STEP]}")
+        missing = table.null_episodes(FIRST_STEP)
+        if missing.size:
+            raise DatasetValidationError(name, int(missing[0]), FIRST_STEP, "value is missing (null)")
+        negative = np.flatnonzero(first_steps(table) < 0)
+        if negative.size:
+            raise DatasetValidationError(name, int(negative[0]), FIRST_STEP,
+                                         f"{int(first_steps(table)[negative[0]])}; expected a step count >= 0")
     if table.num_episodes == 0:
         raise DatasetValidationError(name, None, "actions", "the dataset has no episodes")
     n_actions = table.lengths("actions")
