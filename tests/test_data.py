@@ -422,16 +422,21 @@ def test_validation_discrete_action_outside_the_action_space():
         load_episodes(task, "expert")
 
 
-def test_validation_missing_column():
+def _write_hopper_rows_without(column: str) -> None:
+    """The random Hopper dataset written with every row and the features lacking `column`."""
     task = get_task("mujoco/hopper")
     rows = _hopper_rows()
     for row in rows:
-        del row["rewards"]
+        del row[column]
     feats = features(task)
-    del feats["rewards"]
+    del feats[column]
     write_raw(task.name, "random", rows, feats)
+
+
+def test_validation_missing_column():
+    _write_hopper_rows_without("rewards")
     with pytest.raises(DatasetValidationError, match="dataset 'mujoco/hopper/random', every episode, field 'rewards': missing column"):
-        load_episodes(task, "random")
+        load_episodes("mujoco/hopper", "random")
 
 
 def test_validation_negative_first_step():
@@ -494,15 +499,9 @@ def test_a_rows_timesteps_start_at_its_first_step_and_older_datasets_start_at_0(
     sub = windows["mujoco/hopper"]
     for mask, steps, state in zip(sub["attention_mask"], sub["timesteps"], sub["observations"]["state"][..., 0]):
         assert (steps[mask] == state[mask] + 7).all() and (steps[~mask] == 0).all()
-    task = get_task("mujoco/hopper")
-    rows = _hopper_rows()
-    for row in rows:
-        del row["first_step"]
-    feats = features(task)
-    del feats["first_step"]
-    write_raw(task.name, "random", rows, feats)
-    old = load_episodes(task, "random")
-    sub = WindowSampler({task.name: old}, context_length=3, batch_size=50, seed=0).batch(0)[task.name]
+    _write_hopper_rows_without("first_step")
+    old = load_episodes("mujoco/hopper", "random")
+    sub = WindowSampler({"mujoco/hopper": old}, context_length=3, batch_size=50, seed=0).batch(0)["mujoco/hopper"]
     assert (sub["timesteps"] == np.where(sub["attention_mask"], sub["observations"]["state"][..., 0], 0)).all()
 
 
