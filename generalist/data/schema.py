@@ -17,8 +17,8 @@ lack it, and their rows read as starting at 0 (`first_steps`).
 | babyai | `image` uint8 [7, 7, 3], `direction` int64 | `mission` str   |
 
 plus `actions` (int64 [T] or float32 [T, A]), `rewards` float32 [T] and the episode columns
-`terminated`, `truncated` (bool), `seed` and `first_step` (int64) in every domain. BabyAI's mission is fixed
-for an episode, so it is stored once instead of T + 1 times.
+`terminated`, `truncated` (bool), `seed` and `first_step` (int64) in every domain. BabyAI's
+mission is fixed for an episode, so it is stored once instead of T + 1 times.
 
 Validation never drops, clips or repairs anything: a bad episode is a bug in a collector, and
 training on silently altered data would hide it. Every error names the dataset, the episode and
@@ -127,8 +127,8 @@ def validate(table: EpisodeTable, task: TaskSpec) -> None:
     """Raise DatasetValidationError unless `table` holds well-formed episodes of `task`.
 
     Checks, in order: every column present with its dtype and step shape (`first_step` may be
-    absent, and is >= 0 where present); no missing values; at least one episode and one step per episode; T + 1 observations and T rewards per T actions;
-    finite floats; actions inside the task's action space; BabyAI grid ids and directions inside
+    absent, and is >= 0 where present); no missing values; at least one episode and one step per
+    episode; T + 1 observations and T rewards per T actions; finite floats; actions inside the task's action space; BabyAI grid ids and directions inside
     the ranges the tokenizer accepts (minigrid's ids), so a bad byte fails here, not mid-run in the
     sampler. Works on the memory-mapped step arrays, so the cost is one pass over the float and
     grid columns (Atari frames are uint8, where every value is valid, and are never read).
