@@ -130,8 +130,9 @@ def validate(table: EpisodeTable, task: TaskSpec) -> None:
     absent, and is >= 0 where present); no missing values; at least one episode and one step per
     episode; T + 1 observations and T rewards per T actions; finite floats; actions inside the
     task's action space; BabyAI grid ids and directions inside the ranges the tokenizer accepts
-    (minigrid's ids), so a bad byte fails here, not mid-run in the sampler. Works on the memory-mapped step arrays, so the cost is one pass over the float and
-    grid columns (Atari frames are uint8, where every value is valid, and are never read).
+    (minigrid's ids), so a bad byte fails here, not mid-run in the sampler. Works on the memory-
+    mapped step arrays, so the cost is one pass over the float and grid columns (Atari frames are
+    uint8, where every value is valid, and are never read).
     """
     name = table.name
     expected = features(task)
