@@ -136,7 +136,8 @@ def validate(table: EpisodeTable, task: TaskSpec) -> None:
     """
     name = table.name
     expected = features(task)
-    for column in columns(task.domain):
+    optional = (FIRST_STEP,) if FIRST_STEP in table.column_names else ()  # datasets older than the column lack it
+    for column in columns(task.domain) + optional:
         if column not in table.column_names:
             raise DatasetValidationError(name, None, column, f"missing column (columns present: {sorted(table.column_names)})")
         if table.features[column] != expected[column]:
@@ -144,17 +145,11 @@ def validate(table: EpisodeTable, task: TaskSpec) -> None:
         missing = table.null_episodes(column)
         if missing.size:
             raise DatasetValidationError(name, int(missing[0]), column, "value is missing (null)")
-    if FIRST_STEP in table.column_names:  # optional: datasets older than the column lack it
-        if table.features[FIRST_STEP] != expected[FIRST_STEP]:
-            raise DatasetValidationError(name, None, FIRST_STEP,
-                                         f"has type {table.features[FIRST_STEP]}, expected {expected[FIRST_STEP]}")
-        missing = table.null_episodes(FIRST_STEP)
-        if missing.size:
-            raise DatasetValidationError(name, int(missing[0]), FIRST_STEP, "value is missing (null)")
-        negative = np.flatnonzero(first_steps(table) < 0)
-        if negative.size:
-            raise DatasetValidationError(name, int(negative[0]), FIRST_STEP,
-                                         f"{int(first_steps(table)[negative[0]])}; expected a step count >= 0")
+    starts = first_steps(table)
+    negative = np.flatnonzero(starts < 0)
+    if negative.size:
+        raise DatasetValidationError(name, int(negative[0]), FIRST_STEP,
+                                     f"{int(starts[negative[0]])}; expected a step count >= 0")
     if table.num_episodes == 0:
         raise DatasetValidationError(name, None, "actions", "the dataset has no episodes")
     n_actions = table.lengths("actions")

@@ -9,7 +9,8 @@ description: >
   checkpoint, on BabyAI and MuJoCo (Atari's data does not change, and the base model plays it at
   random level: Breakout's harness alone takes about 28 minutes here). A second fine-tuning lever
   beside it: Walker2d, the one task below 90% of its reference, sampled three times as often (at
-  lr 1e-3 and at 3e-4, and for 6,000 steps), and five times. A third: the observation shortcut added to the model.
+  lr 1e-3 and at 3e-4, and for 6,000 steps), and five times. A third: the observation shortcut
+  added to the model.
 recipe: generalist
 data:
   - {task: babyai/goto-redball, quality: expert, episodes: 3000, seed: 0}
