@@ -168,6 +168,7 @@ FIELDS: dict[str, Callable[[Any], str | None]] = {
     "task_embedding": checks.boolean,
     "observation_shortcut": checks.boolean,
     "observation_shortcut_gate": checks.boolean,
+    "mission_film": checks.boolean,
     "task_loss_weights": checks.optional(checks.mapping_of(checks.number(0.0))),
     "action_change_weight": checks.number(0.0),
     "action_balance": checks.number(0.0, 1.0),
@@ -265,6 +266,10 @@ class PDiTConfig(PretrainedConfig):
         observation_shortcut_gate: beyond the paper: scale the shortcut by tanh(g_l), one learnt
             g_l per deciding layer starting at 0, so the perceiver's path trains first and the
             flat map joins where it helps (needs `observation_shortcut`).
+        mission_film: beyond the paper: add to each BabyAI observation's integration token the
+            view's cells modulated by the mission (FiLM, as BabyAI's own baselines read the view;
+            generalist/mission_film.py), so a word can switch on the cells it names (a variant
+            with perceiving blocks and a BabyAI task only; docs/babyai.md measures it).
         task_loss_weights: optional `{task name: weight}`; missing tasks weigh 1.
         action_change_weight: beyond the paper: the loss weight, in discrete tasks, of a step whose
             logged action differs from the previous step's in the window (others weigh 1; a
@@ -305,6 +310,7 @@ class PDiTConfig(PretrainedConfig):
         task_embedding: bool = False,
         observation_shortcut: bool = False,
         observation_shortcut_gate: bool = False,
+        mission_film: bool = False,
         task_loss_weights: dict[str, float] | None = None,
         action_change_weight: float = 1.0,
         action_balance: float = 0.0,
@@ -333,6 +339,7 @@ class PDiTConfig(PretrainedConfig):
         self.task_embedding = task_embedding
         self.observation_shortcut = observation_shortcut
         self.observation_shortcut_gate = observation_shortcut_gate
+        self.mission_film = mission_film
         self.task_loss_weights = dict(task_loss_weights or {})
         self.action_change_weight = action_change_weight
         self.action_balance = action_balance
@@ -389,6 +396,10 @@ class PDiTConfig(PretrainedConfig):
             raise InvalidValueError(f"PDiTConfig.action_change_weight={self.action_change_weight} weighs steps whose "
                                     "action differs from the previous step's in the window; with context_length=1 "
                                     "a window has no previous step (use context_length >= 2, or weight 1)")
+        if self.mission_film and not record.perceiving_blocks:
+            raise InvalidValueError(f"PDiTConfig.mission_film=True adds the mission-modulated view to the integration "
+                                    f"token, which variant {self.variant!r} has not (use pdit, vanilla, no_dense or "
+                                    f"no_decider)")
         if self.observation_shortcut_gate and not self.observation_shortcut:
             raise InvalidValueError("PDiTConfig.observation_shortcut_gate=True gates the observation shortcut, "
                                     "so it needs observation_shortcut=True")
@@ -408,6 +419,9 @@ class PDiTConfig(PretrainedConfig):
         if len(grid_specs) > 1:
             raise InvalidValueError("all BabyAI (grid) tasks of one model must share one token spec "
                              f"(vocabulary and grid mode); got {grid_specs}")
+        if self.mission_film and self.tasks and not grid_specs:
+            raise InvalidValueError(f"PDiTConfig.mission_film=True reads BabyAI missions, but none of the tasks "
+                                    f"{self.task_names} is a BabyAI (grid) task")
         self.task_table()  # a malformed action space fails here, naming the task
         strangers = sorted(set(self.task_loss_weights) - set(names))
         if strangers:

@@ -42,6 +42,8 @@ def render_model_card(config: PDiTConfig, results: dict[str, dict[str, Any]] | N
              + (", with the observation shortcut (beyond the paper: `observation_shortcut`, docs/architecture.md)"
                 if config.observation_shortcut else "")
              + (", gated per deciding layer (`observation_shortcut_gate`)" if config.observation_shortcut_gate else "")
+             + (", with the BabyAI view modulated by its mission (beyond the paper: `mission_film`, "
+                "docs/architecture.md)" if config.mission_film else "")
              + ".", "",
              "| task | domain | modality | action space | return scale |", "|---|---|---|---|---|"]
     for task in config.task_table():

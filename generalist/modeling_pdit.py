@@ -31,7 +31,9 @@ connection only the last deciding block reaches the action; the others get no gr
 Beyond the paper, `observation_shortcut` adds V flat(E(o^k)), one linear map of the flattened
 embedded tokens (the path `dt` decides from), to what every W_l hands the decider; it reads o^k
 alone, so the perceiving variants that take it stay cacheable. `observation_shortcut_gate` scales
-it by tanh(g_l), one learnt g_l per deciding layer starting at 0.
+it by tanh(g_l), one learnt g_l per deciding layer starting at 0. `mission_film` adds to a BabyAI
+observation's e_int the view modulated by its mission (FiLM, as BabyAI's own baselines;
+generalist/mission_film.py); it too reads o^k alone.
 """
 from __future__ import annotations
 
@@ -51,6 +53,7 @@ from transformers.utils import ModelOutput
 from .configuration_pdit import PDiTConfig, TaskEntry
 from .dropout import Dropout
 from .io import atomic_directory, atomic_write_text
+from .mission_film import MissionFiLM, cell_ids
 from .model_card import render_model_card
 from .model_inputs import TaskRows, action_bounds, check_observations, check_sub_batch
 
@@ -224,6 +227,9 @@ class ObservationEmbedding(nn.Module):
                 self._add_value_map(_value_key(grid_task.index, grid), grid["plane_dim"], width)
             self.direction = nn.Embedding(grid["n_directions"], width)
             self.words = nn.Embedding(grid["vocab_size"], width, padding_idx=0)
+        # FiLM joins the integration token, so only an embedding that has one takes it.
+        self.mission_film = MissionFiLM(grid_task.token_spec, width) \
+            if config.mission_film and integration and grid_task is not None else None
 
     def _add_value_map(self, key: str, n_in: int, width: int) -> None:
         if key not in self.value:
@@ -263,7 +269,10 @@ class ObservationEmbedding(nn.Module):
             integration = self.integration
             if self.task is not None:
                 integration = integration + self.task.weight[task.index]
-            parts.insert(0, integration.expand(lead + (1, width)))
+            integration = integration.expand(lead + (1, width))
+            if self.mission_film is not None and task.token_spec["modality"] == "grid":
+                integration = integration + self.mission_film(cell_ids(obs), parts[-1], word_valid).unsqueeze(-2)
+            parts.insert(0, integration)
         tokens = parts[0] if len(parts) == 1 else torch.cat(parts, dim=-2)
         tokens = tokens + self.positions[self.position_keys[task.index]][: tokens.shape[-2]]
         valid = torch.ones(lead + (tokens.shape[-2],), dtype=torch.bool, device=tokens.device)

@@ -61,12 +61,14 @@ STEPS = {"babyai/goto-redball": 70, "mujoco/hopper": 100, "atari/pong": 200}
 
 # Every variant whose record says `cacheable`, on BabyAI; and each cacheable way of perceiving on
 # every domain: every layer's integration token (pdit), the last one (vanilla), the flat encoders
-# (dt: a linear map, and the Nature CNN on frames); and pdit with the observation shortcut.
+# (dt: a linear map, and the Nature CNN on frames); and pdit with the observation shortcut or with
+# the mission's FiLM.
 CACHEABLE = [name for name, record in VARIANT_RECORDS.items() if record.cacheable]
 CASES = [("babyai/goto-redball", v, {}) for v in CACHEABLE] + [
     (t, v, {}) for t in DOMAIN_TASKS for v in ("pdit", "vanilla", "dt")
     if t != "babyai/goto-redball" and not (t == "atari/pong" and v == "vanilla")] + [
-    ("babyai/goto-redball", "pdit", {"observation_shortcut": True})]
+    ("babyai/goto-redball", "pdit", {"observation_shortcut": True}),
+    ("babyai/goto-redball", "pdit", {"mission_film": True})]
 
 
 @pytest.mark.parametrize("task,variant,overrides", CASES)
