@@ -94,8 +94,9 @@ class TrainingSettings:
     init_from: str | None = setting(None, checks.optional(checks.text),
                                     "fine-tuning: a saved model directory whose weights and tokenizer start the run "
                                     "(fresh optimiser and schedule); its tasks must be the mixture's and its model "
-                                    "settings the recipe's, except that `model.observation_shortcut` may be added: "
-                                    "it starts with no effect, so the run starts as the loaded model "
+                                    "settings the recipe's, except that `model.observation_shortcut` and "
+                                    "`model.mission_film` may be added: they start with no effect, so the run "
+                                    "starts as the loaded model "
                                     "(null: random initial weights)")
     batching: str = setting("single_task", checks.one_of(("single_task", "mixed")),
                             "`single_task` micro-batches (one task per step; measured faster per window, "

@@ -340,27 +340,41 @@ def load_initial_model(init_from: str, tasks: list[str]) -> PDiTForMultiTask:
     return initial
 
 
+def _addable_modules(model: PDiTForMultiTask) -> dict[str, list[torch.nn.Linear]]:
+    """What a fine-tune may add to a loaded model: weight-name prefix -> the linear maps to zero
+    so that the addition starts with no effect."""
+    shortcut = model.observation_shortcut
+    film = model.observation_embedding.mission_film if model.observation_embedding is not None else None
+    return {
+        # The gated shortcut starts closed instead, with its maps random (zero maps behind closed
+        # gates would get no gradient).
+        "observation_shortcut.": list(shortcut.linear) if shortcut is not None and shortcut.gate is None else [],
+        "observation_embedding.mission_film.": [film.output] if film is not None else [],
+    }
+
+
 def copy_initial_weights(model: PDiTForMultiTask, initial: PDiTForMultiTask, init_from: str) -> None:
     """Every weight of `initial` into `model`, which must have the same parameters and shapes
     (the recipe's model settings must be those the initial model was built with).
 
-    One addition is allowed: `model.observation_shortcut` on a model trained without it. The
-    fine-tune then starts as the function of `initial`: the ungated shortcut's maps start at zero
-    (they still get gradients, from their inputs), the gated one's gates start at 0 and its maps
-    keep their random initialisation (zero maps behind closed gates would get no gradient)."""
+    Two additions are allowed, on a model trained without them: `model.observation_shortcut`
+    and `model.mission_film`. The fine-tune then starts as the function of `initial`: the
+    ungated shortcut's maps and FiLM's output map start at zero (they still get gradients, from
+    their inputs); the gated shortcut's gates start at 0 and its maps keep their random
+    initialisation."""
     mine, theirs = model.state_dict(), initial.state_dict()
     added = sorted(set(mine) - set(theirs))
-    adds_shortcut = (model.observation_shortcut is not None and initial.observation_shortcut is None
-                     and all(name.startswith("observation_shortcut.") for name in added))
-    wrong = ([] if adds_shortcut else added) + sorted(set(theirs) - set(mine)) + sorted(
-        k for k in set(mine) & set(theirs) if mine[k].shape != theirs[k].shape)
+    addable = _addable_modules(model)
+    additions = [prefix for prefix in addable if not any(name.startswith(prefix) for name in theirs)]
+    wrong = [name for name in added if not any(name.startswith(prefix) for prefix in additions)] + sorted(
+        set(theirs) - set(mine)) + sorted(k for k in set(mine) & set(theirs) if mine[k].shape != theirs[k].shape)
     if wrong:
         raise ChangedRecipeError(f"training.init_from {init_from!r} was built with other model settings than the "
                                  f"recipe's: {len(wrong)} weights differ in name or shape (first: {wrong[:3]})")
-    model.load_state_dict(theirs, strict=not adds_shortcut)
-    if adds_shortcut and model.observation_shortcut.gate is None:
-        with torch.no_grad():
-            for linear in model.observation_shortcut.linear:
+    model.load_state_dict(theirs, strict=not added)
+    with torch.no_grad():
+        for prefix in additions:
+            for linear in addable[prefix]:
                 linear.weight.zero_()
                 linear.bias.zero_()
 

@@ -227,17 +227,23 @@ def test_a_fine_tune_starts_from_the_saved_weights_and_tokenizer(home, tmp_path)
             "training.init_from": str(trained), "model.decider_width": 64})))
 
 
-@pytest.mark.parametrize("gated", [False, True])
-def test_a_fine_tune_may_add_the_observation_shortcut_and_starts_as_the_model_it_loads(home, tmp_path, gated):
-    """`model.observation_shortcut` on a fine-tune of a model trained without it: the start is
-    the loaded model's function (same predictions), and the new weights still get gradients."""
+ADDITIONS = {"shortcut": {"model.observation_shortcut": True},
+             "gated-shortcut": {"model.observation_shortcut": True, "model.observation_shortcut_gate": True},
+             "mission-film": {"model.mission_film": True}}
+
+
+@pytest.mark.parametrize("addition", sorted(ADDITIONS))
+def test_a_fine_tune_may_add_the_shortcut_or_film_and_starts_as_the_model_it_loads(home, tmp_path, addition):
+    """`model.observation_shortcut` or `model.mission_film` on a fine-tune of a model trained
+    without it: the start is the loaded model's function (same predictions), and the new weights
+    still get gradients."""
     fp32 = {"training.mixed_precision": "fp32"}
     trained = train(load_recipe("quickstart", recipe_overrides(tmp_path / "base", 4, **fp32)))
     frozen = {**fp32, "optimizer.lr": 1e-30, "optimizer.weight_decay": 0.0, "training.init_from": str(trained),
-              "model.observation_shortcut": True, "model.observation_shortcut_gate": gated}
+              **ADDITIONS[addition]}
     tuned = train(load_recipe("quickstart", recipe_overrides(tmp_path / "tuned", 2, **frozen)))
     base, tuned = (PDiTForMultiTask.from_pretrained(p).eval() for p in (trained, tuned))
-    assert tuned.config.observation_shortcut and base.observation_shortcut is None
+    assert base.observation_shortcut is None and base.observation_embedding.mission_film is None
     tables = {t: load_episodes(t, QUALITY[t]) for t in DOMAIN_TASKS}
     batch = WindowCollator(base.tokenizer)(WindowSampler(tables, 4, 6, mixed=True, seed=5).batch(0))
     with torch.no_grad():
@@ -246,6 +252,10 @@ def test_a_fine_tune_may_add_the_observation_shortcut_and_starts_as_the_model_it
         torch.testing.assert_close(after[task], before[task], rtol=1e-5, atol=1e-6)
     tuned.train()
     tuned(batch).loss.backward()
-    shortcut = tuned.observation_shortcut
-    grads = [shortcut.gate.grad] if gated else [linear.weight.grad for linear in shortcut.linear]
+    if addition == "mission-film":
+        grads = [tuned.observation_embedding.mission_film.output.weight.grad]
+    elif addition == "gated-shortcut":
+        grads = [tuned.observation_shortcut.gate.grad]
+    else:
+        grads = [linear.weight.grad for linear in tuned.observation_shortcut.linear]
     assert any(g is not None and g.abs().sum() > 0 for g in grads)
