@@ -6,6 +6,7 @@ and JAT did. Qualities per domain:
 | domain | quality         | source |
 |--------|-----------------|--------|
 | babyai | `expert`        | minigrid's `BabyAIBot` demonstrations |
+| babyai | `contrast`      | every layout twice: the bot for the level's mission and for one naming other objects of the room (`generalist.data.contrast`) |
 | babyai | `handover`      | a trained model plays, the bot takes over: DAgger-style recovery data (`generalist.data.handover`) |
 | mujoco | `medium`        | SAC behaviour policy stopped at about a third of the expert return (D4RL), rolled out |
 | mujoco | `medium-replay` | that SAC run's replay buffer up to the stopping point (D4RL) |
@@ -43,6 +44,7 @@ import torch
 
 from generalist import checks
 from generalist.data.behaviour import train_ppo, train_sac
+from generalist.data.contrast import ContrastCounts, contrast_episodes
 from generalist.data.handover import DEFAULT_MODEL_STEPS, HandoverCounts, handover_episodes
 from generalist.data.policies import (
     EpisodeRecorder,
@@ -60,7 +62,7 @@ from generalist.tasks import TaskSpec, get_task
 logger = logging.getLogger(__name__)
 
 QUALITIES: dict[str, tuple[str, ...]] = {
-    "babyai": ("expert", "handover", "random"),
+    "babyai": ("expert", "contrast", "handover", "random"),
     "mujoco": ("medium", "medium-replay", "expert", "random"),
     "atari": ("expert", "mixed", "random"),
 }
@@ -82,6 +84,7 @@ SIZES: dict[tuple[str, str], Size] = {
                                "BabyAI's imitation-learning baselines use"),
     ("babyai", "random"): Size("episodes", 1_000, 100_000, "as babyai expert"),
     ("babyai", "handover"): Size("episodes", 1_000, 100_000, "as babyai expert"),
+    ("babyai", "contrast"): Size("episodes", 1_000, 100_000, "as babyai expert (rows: two per layout)"),
     ("mujoco", "random"): Size("steps", 10_000, 1_000_000, "D4RL random (1M transitions)"),
     ("mujoco", "medium"): Size("steps", 20_000, 1_000_000, "D4RL medium (1M transitions)"),
     ("mujoco", "expert"): Size("steps", 20_000, 1_000_000, "D4RL expert (1M transitions)"),
@@ -264,6 +267,8 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
             raise InvalidValueError(f"{task.name}: handover data is collected in one process over the card's time "
                                     f"limit; workers= and max_episode_steps= do not apply")
         return _collect_handover(task, model, episodes, steps, seed, handover_steps, command, full)
+    if quality == "contrast":
+        return _collect_contrast(task, episodes, steps, seed, command, full, workers, max_episode_steps)
     policy, source = _policy_for(task, quality, seed, budget, epsilon, retrain, sac)
     size = SIZES[(task.domain, quality)]
     if episodes is None and steps is None:
@@ -293,6 +298,29 @@ def _collect_handover(task: TaskSpec, model: str, episodes: int | None, steps: i
               "minigrid.utils.baby_ai_bot.BabyAIBot, which watched in advising mode, finishes; only the bot's "
               "steps are recorded", "model": str(model), "model_steps": model_steps, **counts.card()}
     return save_episodes(task, "handover", rows, {
+        "source": source, "seed": seed, "command": command, "workers": 1, "max_episode_steps": task.max_episode_steps,
+        "sizes": _sizes_card("episodes", episodes, size)})
+
+
+def _collect_contrast(task: TaskSpec, episodes: int | None, steps: int | None, seed: int, command: str, full: bool,
+                      workers: int, max_episode_steps: int | None) -> Path:
+    """The `contrast` dataset (generalist.data.contrast), counted in rows (an even number: two a
+    layout); one process over the card's time limit."""
+    if steps is not None or workers != 1 or max_episode_steps is not None:
+        raise InvalidValueError(f"{task.name}: contrast data is sized in episodes (rows, two a layout) and collected "
+                                f"in one process over the card's time limit; steps=, workers= and max_episode_steps= "
+                                f"do not apply")
+    size = SIZES[(task.domain, "contrast")]
+    episodes = episodes or (size.full if full else size.default)
+    if episodes % 2:
+        raise InvalidValueError(f"{task.name}: contrast data has two rows a layout, so episodes must be even, got "
+                                f"{episodes}")
+    counts = ContrastCounts()
+    rows = list(contrast_episodes(task, episodes // 2, seed, counts))  # small: BabyAI rows
+    source = {"kind": "contrast", "description": "minigrid.utils.baby_ai_bot.BabyAIBot on every layout twice: for "
+              "the level's mission, then for one naming other objects of the room (generalist.data.contrast)",
+              **counts.card()}
+    return save_episodes(task, "contrast", rows, {
         "source": source, "seed": seed, "command": command, "workers": 1, "max_episode_steps": task.max_episode_steps,
         "sizes": _sizes_card("episodes", episodes, size)})
 

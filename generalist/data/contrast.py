@@ -1,0 +1,147 @@
+"""Mission-contrast data (BabyAI): every layout twice, once for its own mission and once for a
+mission that names other objects of the same room.
+
+Why: every BabyAI model of this project decides by search. Shown another episode's mission it
+succeeds as often, and its teacher-forced accuracy falls by one or two points (docs/babyai.md,
+the mission-reliance tool), so the bot's actions are predicted almost as well without the
+mission as with it. In bot data each layout comes with one mission, and the view plus the
+history of actions already tell most of where the bot goes. Here each layout is recorded twice:
+the same first view, two missions, two paths. Only the mission can tell the two first steps
+apart, so the loss itself asks for it to be read.
+
+For layout i (reset with `episode_seed(seed, i)`), two rows: the bot's episode for the level's
+own mission (its `seed` kept), then the same reset with the level's instruction pointed at other
+objects of the room, and the bot's episode for that (`seed` -1: a seed alone does not
+regenerate it). The other target is drawn uniformly, from the layout's seed, among the room's
+balls, boxes and keys that the level's own description does not match (PutNext: a pair of two of
+them, the first to be moved). The new description names type and colour only, so on PickupLoc the
+contrast missions have no location words. Layouts where the level's instruction is not one of
+these verbs, where the room has no other object, or where the bot cannot plan are skipped as a
+pair and counted on the data card.
+"""
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from generalist.data.policies import episode_seed
+from generalist.data.schema import Episode, make_episode
+from generalist.envs import make_env
+from generalist.errors import InvalidValueError
+from generalist.tasks import TaskSpec
+
+logger = logging.getLogger(__name__)
+LOG_EVERY = 500
+#: Object types a contrast mission may name (every one can be gone to, picked up and moved).
+TARGET_TYPES = ("ball", "box", "key")
+#: Attempted layouts per requested pair before the collection gives up.
+MAX_ATTEMPTS_PER_PAIR = 5
+
+
+@dataclass
+class ContrastCounts:
+    """What happened to every attempted layout, for the data card."""
+
+    attempts: int = 0
+    pairs: int = 0
+    skipped: Counter[str] = field(default_factory=Counter)
+
+    def card(self) -> dict[str, Any]:
+        return {"attempts": self.attempts, "pairs": self.pairs, "skipped": dict(sorted(self.skipped.items()))}
+
+
+def _matches(desc: Any, obj: tuple[str, str]) -> bool:
+    return desc.type in (None, obj[0]) and desc.color in (None, obj[1])
+
+
+def contrast_instruction(env: Any, rng: np.random.Generator) -> Any | None:
+    """A new instruction for the reset `env` (a BabyAI level) of its own kind, naming other
+    objects of its room (module docstring); None where there is none. A level whose instruction
+    is not GoTo, Pickup or PutNext (GoToSeq's sequences) is refused."""
+    from minigrid.envs.babyai.core.verifier import GoToInstr, ObjDesc, PickupInstr, PutNextInstr
+
+    level = env.unwrapped
+    objects = sorted({(o.type, o.color) for o in level.grid.grid if o is not None and o.type in TARGET_TYPES})
+    instruction = level.instrs
+    if isinstance(instruction, (GoToInstr, PickupInstr)):
+        others = [o for o in objects if not _matches(instruction.desc, o)]
+        if not others:
+            return None
+        kind, color = others[rng.integers(len(others))]
+        return type(instruction)(ObjDesc(kind, color))
+    if isinstance(instruction, PutNextInstr):
+        pairs = [(a, b) for a in objects for b in objects if a != b and not (
+            _matches(instruction.desc_move, a) and _matches(instruction.desc_fixed, b))]
+        if not pairs:
+            return None
+        move, fixed = pairs[rng.integers(len(pairs))]
+        return PutNextInstr(ObjDesc(*move), ObjDesc(*fixed))
+    raise InvalidValueError(f"contrast data retargets GoTo, Pickup and PutNext instructions; this level's is "
+                            f"{type(instruction).__name__} ({level.mission!r})")
+
+
+def bot_episode(env: Any, task: TaskSpec, observation: dict[str, Any], seed: int) -> Episode:
+    """minigrid's BabyAIBot from the current state of `env` to the episode's end, planning as the
+    `expert` collection's bot does."""
+    from minigrid.utils.baby_ai_bot import BabyAIBot
+
+    bot = BabyAIBot(env)
+    observations, actions, rewards = [observation], [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        taken = int(bot.replan())
+        observation, reward, terminated, truncated, _ = env.step(taken)
+        observations.append(observation)
+        actions.append(taken)
+        rewards.append(float(reward))
+    return make_episode(task, observations, actions, rewards, terminated, truncated and not terminated, seed)
+
+
+def contrast_pair(env: Any, task: TaskSpec, reset_seed: int) -> tuple[list[Episode], str]:
+    """The layout's two rows (own mission, then the contrast mission) and 'recorded', or no rows
+    and why the layout was skipped."""
+    from minigrid.utils.baby_ai_bot import DisappearedBoxError
+
+    rng = np.random.default_rng(reset_seed)
+    try:
+        observation, _ = env.reset(seed=reset_seed)
+        own = bot_episode(env, task, observation, reset_seed)
+        observation, _ = env.reset(seed=reset_seed)
+        instruction = contrast_instruction(env, rng)
+        if instruction is None:
+            return [], "no other object to name"
+        level = env.unwrapped
+        level.instrs = instruction
+        instruction.reset_verifier(level)
+        level.mission = instruction.surface(level)
+        other = bot_episode(env, task, {**observation, "mission": level.mission}, -1)
+    except (AssertionError, DisappearedBoxError) as error:  # the bot's planner gives up on such states
+        return [], f"bot could not plan ({type(error).__name__})"
+    return [own, other], "recorded"
+
+
+def contrast_episodes(task: TaskSpec, pairs: int, seed: int, counts: ContrastCounts) -> Iterator[Episode]:
+    """2 * `pairs` rows of `task` (module docstring); `counts` is filled as they are made."""
+    if task.domain != "babyai":
+        raise InvalidValueError(f"{task.name}: contrast data needs minigrid's bot; it exists for babyai tasks only")
+    if pairs < 1:
+        raise InvalidValueError(f"{task.name}: contrast data needs at least one pair, got {pairs}")
+    env = make_env(task)
+    while counts.pairs < pairs:
+        if counts.attempts >= MAX_ATTEMPTS_PER_PAIR * pairs:
+            raise RuntimeError(f"{task.name}: {counts.attempts} layouts gave {counts.pairs} of {pairs} contrast "
+                               f"pairs ({dict(counts.skipped)})")
+        rows, outcome = contrast_pair(env, task, episode_seed(seed, counts.attempts))
+        counts.attempts += 1
+        if not rows:
+            counts.skipped[outcome] += 1
+            continue
+        counts.pairs += 1
+        if counts.pairs % LOG_EVERY == 0 or counts.pairs == pairs:
+            logger.info("%s contrast: %d / %d pairs (%d layouts)", task.name, counts.pairs, pairs, counts.attempts)
+        yield from rows
