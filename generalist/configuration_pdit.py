@@ -398,8 +398,8 @@ class PDiTConfig(PretrainedConfig):
                                     "a window has no previous step (use context_length >= 2, or weight 1)")
         if self.mission_film and not record.perceiving_blocks:
             raise InvalidValueError(f"PDiTConfig.mission_film=True adds the mission-modulated view to the integration "
-                                    f"token, which variant {self.variant!r} has not (use pdit, vanilla, no_dense or "
-                                    f"no_decider)")
+                                    f"token of a perceiving variant (pdit, vanilla, no_dense, no_decider); variant "
+                                    f"{self.variant!r} has no perceiving blocks")
         if self.observation_shortcut_gate and not self.observation_shortcut:
             raise InvalidValueError("PDiTConfig.observation_shortcut_gate=True gates the observation shortcut, "
                                     "so it needs observation_shortcut=True")
