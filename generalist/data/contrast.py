@@ -29,10 +29,11 @@ from typing import Any
 
 import numpy as np
 
-from generalist.data.policies import episode_seed
-from generalist.data.schema import Episode, make_episode
+from generalist.data.policies import BabyAIBotController, episode_seed, record_episode, record_from
+from generalist.data.schema import Episode
 from generalist.envs import make_env
 from generalist.errors import InvalidValueError
+from generalist.policy import ControllerPolicy
 from generalist.tasks import TaskSpec
 
 logger = logging.getLogger(__name__)
@@ -85,32 +86,15 @@ def contrast_instruction(env: Any, rng: np.random.Generator) -> Any | None:
                             f"{type(instruction).__name__} ({level.mission!r})")
 
 
-def bot_episode(env: Any, task: TaskSpec, observation: dict[str, Any], seed: int) -> Episode:
-    """minigrid's BabyAIBot from the current state of `env` to the episode's end, planning as the
-    `expert` collection's bot does."""
-    from minigrid.utils.baby_ai_bot import BabyAIBot
-
-    bot = BabyAIBot(env)
-    observations, actions, rewards = [observation], [], []
-    terminated = truncated = False
-    while not (terminated or truncated):
-        taken = int(bot.replan())
-        observation, reward, terminated, truncated, _ = env.step(taken)
-        observations.append(observation)
-        actions.append(taken)
-        rewards.append(float(reward))
-    return make_episode(task, observations, actions, rewards, terminated, truncated and not terminated, seed)
-
-
 def contrast_pair(env: Any, task: TaskSpec, reset_seed: int) -> tuple[list[Episode], str]:
     """The layout's two rows (own mission, then the contrast mission) and 'recorded', or no rows
     and why the layout was skipped."""
     from minigrid.utils.baby_ai_bot import DisappearedBoxError
 
     rng = np.random.default_rng(reset_seed)
+    bot = ControllerPolicy([env], [BabyAIBotController()])  # the `expert` collection's bot
     try:
-        observation, _ = env.reset(seed=reset_seed)
-        own = bot_episode(env, task, observation, reset_seed)
+        own = record_episode(env, bot, task, reset_seed)
         observation, _ = env.reset(seed=reset_seed)
         instruction = contrast_instruction(env, rng)
         if instruction is None:
@@ -119,7 +103,7 @@ def contrast_pair(env: Any, task: TaskSpec, reset_seed: int) -> tuple[list[Episo
         level.instrs = instruction
         instruction.reset_verifier(level)
         level.mission = instruction.surface(level)
-        other = bot_episode(env, task, {**observation, "mission": level.mission}, -1)
+        other = record_from(env, bot, task, {**observation, "mission": level.mission}, -1)
     except (AssertionError, DisappearedBoxError) as error:  # the bot's planner gives up on such states
         return [], f"bot could not plan ({type(error).__name__})"
     return [own, other], "recorded"

@@ -135,6 +135,14 @@ def record_episode(env: gym.Env, policy: Policy, task: TaskSpec, seed: int, max_
     past a true end), as D4RL's terminals take precedence over its timeouts.
     """
     observation, _ = env.reset(seed=seed)
+    return record_from(env, policy, task, observation, seed, max_steps)
+
+
+def record_from(env: gym.Env, policy: Policy, task: TaskSpec, observation: dict[str, Any], seed: int,
+                max_steps: int | None = None) -> Episode:
+    """`record_episode` from an environment already reset (and perhaps changed since: the
+    contrast data gives a reset BabyAI level another mission), whose first observation is
+    `observation`; `seed` is the row's seed column."""
     policy.reset(np.ones(1, dtype=bool), [None], [seed])
     observations, actions, rewards = [observation], [], []
     terminated = truncated = False
