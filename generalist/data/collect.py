@@ -297,9 +297,7 @@ def _collect_handover(task: TaskSpec, model: str, episodes: int | None, steps: i
     source = {"kind": "handover", "description": "a trained model plays 0..model_steps steps (uniform), then "
               "minigrid.utils.baby_ai_bot.BabyAIBot, which watched in advising mode, finishes; only the bot's "
               "steps are recorded", "model": str(model), "model_steps": model_steps, **counts.card()}
-    return save_episodes(task, "handover", rows, {
-        "source": source, "seed": seed, "command": command, "workers": 1, "max_episode_steps": task.max_episode_steps,
-        "sizes": _sizes_card("episodes", episodes, size)})
+    return _save_rows(task, "handover", rows, source, seed, command, episodes, size)
 
 
 def _collect_contrast(task: TaskSpec, episodes: int | None, steps: int | None, seed: int, command: str, full: bool,
@@ -320,7 +318,13 @@ def _collect_contrast(task: TaskSpec, episodes: int | None, steps: int | None, s
     source = {"kind": "contrast", "description": "minigrid.utils.baby_ai_bot.BabyAIBot on every layout twice: for "
               "the level's mission, then for one naming other objects of the room (generalist.data.contrast)",
               **counts.card()}
-    return save_episodes(task, "contrast", rows, {
+    return _save_rows(task, "contrast", rows, source, seed, command, episodes, size)
+
+
+def _save_rows(task: TaskSpec, quality: str, rows: list[Episode], source: dict[str, Any], seed: int, command: str,
+               episodes: int, size: Size) -> Path:
+    """Save BabyAI rows that one process made over the card's time limit (handover, contrast)."""
+    return save_episodes(task, quality, rows, {
         "source": source, "seed": seed, "command": command, "workers": 1, "max_episode_steps": task.max_episode_steps,
         "sizes": _sizes_card("episodes", episodes, size)})
 
