@@ -119,10 +119,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     if out.exists():
         raise InvalidValueError(f"merge: --out {str(out)!r} exists; give a new directory (nothing is overwritten)")
+    weights = check_weights(args.weights or [1.0 / len(args.model)] * len(args.model), len(args.model))
     models = [load_model(path, device="cpu") for path in args.model]
-    merged = merge_models(models, args.weights, names=args.model)
+    merged = merge_models(models, weights, names=args.model)
     merged.save_pretrained(out)
-    weights = check_weights(args.weights or [1.0 / len(models)] * len(models), len(models))
     sources = [{"model": path, "weight": w, "model.safetensors sha256": _sha256(Path(model_location(path)) / "model.safetensors")}
                for path, w in zip(args.model, weights)]
     atomic_write_text(out / "merge.json", json.dumps({"method": "weighted average of the weights", "sources": sources},

@@ -51,7 +51,8 @@ runs:
   # the weight-3 lever for twice the steps: Walker2d gets about 1,400 more steps instead of 700
   walker2d-weight3-6000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=6000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, reweight.mujoco/walker2d=3], seeds: [0, 1]}
   # the weight-3 lever again, from the committed release (pretrained/generalist-small, the 3x run's
-  # model) and on this machine's collection: the model released in its place if it holds up
+  # model) and on a second collection: a candidate to release in its place (it did not hold up:
+  # each seed falls below 0.9 of a reference on another task, docs/generalist.md)
   walker2d-weight3-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small, reweight.mujoco/walker2d=3], seeds: [0, 1]}
   # its control on the same collection: 3,000 steps from the release on the unchanged mixture
   expert-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small], seeds: [0]}
