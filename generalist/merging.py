@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import hashlib
 import json
 import math
 from collections.abc import Sequence
@@ -58,9 +57,10 @@ def check_mergeable(models: Sequence[PDiTForMultiTask], names: Sequence[str]) ->
                                     "weights were trained on other inputs")
 
 
-def check_weights(weights: Sequence[float], count: int) -> list[float]:
-    """The merge's weights: one per model, each at least 0, summing to 1 (a convex combination)."""
-    weights = [float(w) for w in weights]
+def check_weights(weights: Sequence[float] | None, count: int) -> list[float]:
+    """The merge's weights: one per model, each at least 0, summing to 1 (a convex combination);
+    uniform when `weights` is None."""
+    weights = [1.0 / count] * count if weights is None else [float(w) for w in weights]
     if len(weights) != count:
         raise InvalidValueError(f"merge: {len(weights)} weights for {count} models; give one weight per model")
     if any(not math.isfinite(w) or w < 0 for w in weights):
@@ -78,7 +78,7 @@ def merge_models(models: Sequence[PDiTForMultiTask], weights: Sequence[float] | 
     if len(models) < 2:
         raise InvalidValueError(f"merge: needs at least two models, got {len(models)}")
     names = list(names) if names is not None else [f"model {i}" for i in range(len(models))]
-    weights = check_weights([1.0 / len(models)] * len(models) if weights is None else weights, len(models))
+    weights = check_weights(weights, len(models))
     check_mergeable(models, names)
     states = [m.state_dict() for m in models]
     merged = {}
@@ -95,14 +95,6 @@ def merge_models(models: Sequence[PDiTForMultiTask], weights: Sequence[float] | 
     return result
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="generalist merge", description=__doc__.split("\n\n")[0])
     parser.add_argument("--model", nargs="+", required=True, help="two or more checkpoint directories of one network")
@@ -113,17 +105,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from .evaluation.harness import weights_digest
     from .factory import load_model, model_location
 
     args = build_parser().parse_args(argv)
     out = Path(args.out)
     if out.exists():
         raise InvalidValueError(f"merge: --out {str(out)!r} exists; give a new directory (nothing is overwritten)")
-    weights = check_weights(args.weights or [1.0 / len(args.model)] * len(args.model), len(args.model))
+    weights = check_weights(args.weights, len(args.model))
     models = [load_model(path, device="cpu") for path in args.model]
     merged = merge_models(models, weights, names=args.model)
     merged.save_pretrained(out)
-    sources = [{"model": path, "weight": w, "model.safetensors sha256": _sha256(Path(model_location(path)) / "model.safetensors")}
+    sources = [{"model": path, "weight": w, "model.safetensors sha256": weights_digest(model_location(path))}
                for path, w in zip(args.model, weights)]
     atomic_write_text(out / "merge.json", json.dumps({"method": "weighted average of the weights", "sources": sources},
                                                      indent=2) + "\n")
