@@ -22,6 +22,7 @@ COMMANDS = {
     "collect": ("generalist.data.collect", "collect offline datasets (BabyAI bot, SAC/PPO behaviour policies, random)"),
     "train": ("generalist.training", "train one model over a mixture of tasks"),
     "evaluate": ("generalist.evaluation", "evaluate a checkpoint (or a random policy) in the real environments"),
+    "compare": ("generalist.evaluation.comparison", "a model's score as a fraction of a reference's, per task, with an interval"),
     "merge": ("generalist.merging", "average the weights of checkpoints of one network (WiSE-FT, model soups)"),
     "study": ("generalist.studies", "run a study (variants x seeds on identical data) and render its tables from results/"),
     "benchmark": ("generalist.benchmarks", "measure throughput: training, sampler, rollout, rl, sac"),

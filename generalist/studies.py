@@ -684,24 +684,31 @@ Groups = dict[str, dict[str, list[dict[str, Any]]]]
 
 def _task_table(tasks: Sequence[str], groups: Groups, qualities: dict[str, str], episodes: int) -> list[str]:
     """One row per task: each group's normalised score, the first group's expert-normalised score
-    and its ratio to the second group's (the multi-task run over its single-task `pdit`), shown
-    where the reference is above the random policy."""
+    and its ratio to the second group's (the multi-task run over its single-task `pdit`) with a
+    95% interval over both groups' seeds and episodes, shown where the reference is above the
+    random policy."""
+    from .evaluation.statistics import ratio_interval
+
     names = list(groups)
     head = (f"| task | data | behaviour return | {' | '.join(names)} | {names[0]} expert-normalised | "
             f"{names[0]} / {names[1]} |")
     lines = [f"Normalised score per task (the card's references: DQN's human score for Atari, D4RL's expert for "
              f"MuJoCo, the maximum return for BabyAI), mean [95% CI: bootstrap over the {episodes} episodes for "
              "one seed, Student t over seeds]; `behaviour return` is the mean return of the training data, and "
-             "expert-normalised is 100 * (R - random) / (behaviour return - random), JAT's convention:", "",
+             "expert-normalised is 100 * (R - random) / (behaviour return - random), JAT's convention; the ratio's "
+             "95% CI is a hierarchical bootstrap (seeds, then episodes) of both groups:", "",
              head, "|---|---|---|" + "---|" * (len(names) + 2)]
     for task in tasks:
-        cells, means = zip(*(_score_cell(rows_of.get(task, []), task) for rows_of in groups.values()))
+        cells = [_score_cell(rows_of.get(task, []), task)[0] for rows_of in groups.values()]
         source = next((rows_of[task][0] for rows_of in groups.values() if task in rows_of), None)
         behaviour = f"{_behaviour_return(source, task):.4g}" if source else ""
         first = groups[names[0]].get(task, [])
         expert = f"{sum(float(episode_scores(r, task)[1].mean()) for r in first) / len(first):.1f}" if first else ""
         reference = groups[names[1]].get(task, [])
-        ratio = f"{means[0] / means[1]:.2f}" if means[0] is not None and reference and _above_random(reference, task) else ""
+        ratio = ""
+        if first and reference and _above_random(reference, task):
+            ratio = "{:.2f} [{:.2f}, {:.2f}]".format(*ratio_interval([episode_scores(r, task)[0] for r in first],
+                                                                  [episode_scores(r, task)[0] for r in reference]))
         lines.append(f"| {_short(task)} | {qualities[task]} | {behaviour} | " + " | ".join(cells)
                      + f" | {expert} | {ratio} |")
     return lines

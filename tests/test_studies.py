@@ -251,7 +251,10 @@ def test_a_scores_table_sets_the_multi_task_run_against_its_single_task_referenc
     row = next(line for line in table.splitlines() if line.startswith("| hopper | medium |"))
     expert = 100 * (1100.0 - hopper.references.random) / (1400.0 - hopper.references.random)
     assert f"| {multi:.1f} [" in row and f"| {single:.1f} [" in row
-    assert row.endswith(f"| {expert:.1f} | {multi / single:.2f} |")  # expert-normalised by the data's mean return
+    # expert-normalised by the data's mean return; the ratio's interval from the multi-task run's two
+    # episodes (the reference's are equal): their bootstrap means run from the lower one to the higher
+    low, high = hopper.normalized_score(1000.0) / single, hopper.normalized_score(1200.0) / single
+    assert row.endswith(f"| {expert:.1f} | {multi / single:.2f} [{low:.2f}, {high:.2f}] |")
     assert "| goto-redball | expert | 0.9 |" in table  # the behaviour return: the data's mean
     # the domain row: expert-normalised by the data's mean return (BabyAI: (0.45 - random) / (0.9 - random))
     random = get_task("babyai/goto-redball").references.random

@@ -15,7 +15,7 @@ from ..tasks import get_task
 from .statistics import aggregate
 
 
-def _headline_scores(record: Mapping[str, Any]) -> np.ndarray:
+def headline_scores(record: Mapping[str, Any]) -> np.ndarray:
     """Per-episode normalised scores of a finished task's headline (first) target."""
     card = get_task(record["task"])
     target = record["summary"]["target"]
@@ -104,7 +104,7 @@ def write_reports(out_dir: str | Path, results: Mapping[str, Mapping[str, Any]])
     by_domain: dict[str, dict[str, Mapping[str, Any]]] = {}
     for task, record in done.items():
         by_domain.setdefault(get_task(task).domain, {})[task] = record
-    domains = {d: aggregate({t: _headline_scores(r) for t, r in recs.items()}) for d, recs in sorted(by_domain.items())}
+    domains = {d: aggregate({t: headline_scores(r) for t, r in recs.items()}) for d, recs in sorted(by_domain.items())}
     summary = {
         "tasks": {t: ({"status": "done", **r["summary"], "offline": r.get("offline")} if r["status"] == "done"
                       else {"status": r["status"], "error": r["error"]}) for t, r in results.items()},

@@ -62,6 +62,38 @@ def aggregate(scores: Mapping[str, Sequence[float] | np.ndarray], samples: int =
     }
 
 
+def recipe_means(runs: Sequence[Sequence[float] | np.ndarray], rng: np.random.Generator,
+                 samples: int = BOOTSTRAP_SAMPLES) -> np.ndarray:
+    """[samples] bootstrap replicates of a recipe's mean score from its runs' per-episode scores
+    (one array per training seed): the seeds drawn with replacement, then, independently for each
+    draw, that seed's episodes. The estimate is the mean of the seed means, so the interval holds
+    both the seeds' spread and the episodes' (a hierarchical bootstrap); one run is its episodes."""
+    arrays = [np.asarray(r, np.float64) for r in runs]
+    if not arrays or any(a.size == 0 for a in arrays):
+        raise ValueError("a recipe's mean needs at least one run, each with at least one episode")
+    picks = rng.integers(0, len(arrays), size=(samples, len(arrays)))
+    total = np.zeros(samples)
+    for slot in range(len(arrays)):
+        means = np.stack([a[rng.integers(0, a.size, size=(samples, a.size))].mean(axis=1) for a in arrays], axis=1)
+        total += means[np.arange(samples), picks[:, slot]]
+    return total / len(arrays)
+
+
+def ratio_interval(candidate: Sequence[Sequence[float] | np.ndarray], reference: Sequence[Sequence[float] | np.ndarray],
+                   samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED,
+                   confidence: float = CONFIDENCE) -> tuple[float, float, float]:
+    """The ratio of two recipes' mean scores (candidate over reference: "90% of its single-task
+    reference"), each the mean of its runs' means, with a percentile bootstrap interval drawing
+    both recipes independently (`recipe_means`). Meaningful only for a reference clearly above
+    zero (the random policy): near zero the ratio has no finite interval."""
+    rng = np.random.default_rng(seed)
+    ratio = np.mean([np.mean(r) for r in candidate]) / np.mean([np.mean(r) for r in reference])
+    values = recipe_means(candidate, rng, samples) / recipe_means(reference, rng, samples)
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(values, [tail, 100 - tail])
+    return float(ratio), float(low), float(high)
+
+
 def success(task: TaskSpec, episode_return: float) -> bool | None:
     """Whether an episode succeeded: BabyAI rewards only completion (return > 0); the other
     domains' cards define no success (None)."""

@@ -1,0 +1,190 @@
+"""Compare evaluations: a model's score as a fraction of a reference's, per task, with an interval.
+
+The generalist issue's first goal is a ratio: the multi-task model at 90% or more of its
+single-task reference on every task. A ratio of two 20-episode means moves by more than that
+margin between evaluations (docs/generalist.md), so the question needs the interval, and the
+reference is a recipe, not one checkpoint: its training seeds differ by as much as the episodes.
+
+`generalist compare` reads directories written by `generalist evaluate --out` (one per
+checkpoint) or study results (`results/<study>/<run>-seed<N>.json`, which keep the headline
+target's returns: a committed reference needs no checkpoint). `--model` holds one checkpoint, or several seeds of one recipe; `--reference` the
+seeds of the reference. Per task finished in all of them it reports both means, the ratio and a
+95% interval from a hierarchical bootstrap (seeds, then each seed's episodes:
+`statistics.ratio_interval`), and a verdict against `--threshold`: at least (the interval lies
+above it), below (under it) or undecided. A reference whose interval reaches the random policy's
+score (0) gets no ratio, as in the study tables. Only the card's headline (first) target is used,
+and every evaluation must share it and the settings that change the episodes (step cut,
+temperature, precision): anything else is refused, naming the task and the directories.
+
+    generalist compare --model runs/eval/release --reference runs/eval/ref-seed0 runs/eval/ref-seed1 --threshold 0.9
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InvalidValueError, MissingFileError
+from ..io import atomic_write_text
+from ..tasks import get_task
+from .harness import Settings
+from .reports import headline_scores, json_text
+from .statistics import BOOTSTRAP_SEED, CONFIDENCE, ratio_interval, recipe_means
+
+#: Settings that change what an episode is; evaluations that differ in them are not comparable.
+EPISODE_SETTINGS = ("max_steps", "temperature", "precision")
+DEFAULT_THRESHOLD = 0.9
+
+
+@dataclass(frozen=True)
+class TaskEvaluation:
+    """One checkpoint's evaluation of one task: the headline target, the per-episode normalised
+    scores under it, and the settings that decide what an episode is."""
+    target: float | None
+    scores: np.ndarray
+    settings: dict[str, Any]
+
+
+def _from_harness_dir(root: Path) -> dict[str, TaskEvaluation]:
+    paths = sorted((root / "tasks").glob("*/*.json"))
+    if not paths:
+        raise MissingFileError(f"{root}: no task records (tasks/<domain>/<task>.json); expected a directory "
+                               "written by `generalist evaluate --out` or a study result (results/<study>/*.json)")
+    found = {}
+    for path in paths:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        if record.get("status") == "done":
+            found[record["task"]] = TaskEvaluation(record["summary"]["target"], headline_scores(record),
+                                                   {k: record["settings"].get(k) for k in EPISODE_SETTINGS})
+    return found
+
+
+def _from_study_result(path: Path) -> dict[str, TaskEvaluation]:
+    """A study's result file keeps the headline target's returns; studies evaluate with the
+    harness's default settings (`Settings()`)."""
+    result = json.loads(path.read_text(encoding="utf-8"))
+    tasks = result.get("evaluation", {}).get("tasks") if isinstance(result, dict) else None
+    if not isinstance(tasks, dict) or not all("returns" in t for t in tasks.values()):
+        raise InvalidValueError(f"{path}: not a study result (expected evaluation.tasks.<task>.returns, as "
+                                "results/<study>/<run>-seed<N>.json hold)")
+    defaults = Settings().to_dict()
+    return {task: TaskEvaluation(t["target"], np.atleast_1d(get_task(task).normalized_score(np.asarray(t["returns"], np.float64))),
+                                 {k: defaults[k] for k in EPISODE_SETTINGS})
+            for task, t in tasks.items()}
+
+
+def load_evaluations(source: str | Path) -> dict[str, TaskEvaluation]:
+    """{task: evaluation} of the finished tasks of one `generalist evaluate --out` directory or
+    one study result file."""
+    path = Path(source)
+    if path.is_file():
+        return _from_study_result(path)
+    if not path.is_dir():
+        raise MissingFileError(f"{path}: no such evaluation directory or study result")
+    return _from_harness_dir(path)
+
+
+def _check_comparable(task: str, evaluations: Mapping[str, TaskEvaluation]) -> None:
+    """Refuse a task whose evaluations used another headline target or episode settings."""
+    checks = [("headline target", lambda e: e.target)] + [
+        (key, lambda e, key=key: e.settings[key]) for key in EPISODE_SETTINGS]
+    for what, value_of in checks:
+        values = {source: value_of(evaluation) for source, evaluation in evaluations.items()}
+        if len(set(map(repr, values.values()))) > 1:
+            shown = ", ".join(f"{v!r} in {d}" for d, v in values.items())
+            raise InvalidValueError(f"{task}: the evaluations differ in {what} ({shown}); expected one "
+                                    "protocol for the model and its reference")
+
+
+def _verdict(low: float, high: float, threshold: float) -> str:
+    if low >= threshold:
+        return "at least"
+    if high < threshold:
+        return "below"
+    return "undecided"
+
+
+def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str | Path], tasks: Sequence[str] | None = None,
+            threshold: float = DEFAULT_THRESHOLD) -> dict[str, Any]:
+    """Per task: the model's and the reference's mean normalised score with 95% intervals, their
+    ratio with its interval (where the reference is above random) and the verdict at `threshold`."""
+    loaded = {str(d): load_evaluations(d) for d in [*model_sources, *reference_sources]}
+    common = [t for t in loaded[str(model_sources[0])] if all(t in found for found in loaded.values())]
+    for task in tasks or []:
+        missing = [d for d, found in loaded.items() if task not in found]
+        if missing:
+            raise MissingFileError(f"{task}: no finished evaluation in {', '.join(missing)}")
+    chosen = list(tasks) if tasks else common
+    if not chosen:
+        raise InvalidValueError("no task is finished in every evaluation directory given")
+    tail = 100 * (1 - CONFIDENCE) / 2
+    rows = {}
+    for task in chosen:
+        _check_comparable(task, {d: found[task] for d, found in loaded.items()})
+        model = [loaded[str(d)][task].scores for d in model_sources]
+        reference = [loaded[str(d)][task].scores for d in reference_sources]
+        row: dict[str, Any] = {"target": loaded[str(model_sources[0])][task].target}
+        for side, runs in (("model", model), ("reference", reference)):
+            low, high = np.percentile(recipe_means(runs, np.random.default_rng(BOOTSTRAP_SEED)), [tail, 100 - tail])
+            row[side] = {"mean": float(np.mean([r.mean() for r in runs])), "ci": [float(low), float(high)],
+                         "runs": len(runs), "episodes": [int(r.size) for r in runs]}
+        if row["reference"]["ci"][0] > 0:
+            ratio, low, high = ratio_interval(model, reference)
+            row.update(ratio=ratio, ratio_ci=[low, high], verdict=_verdict(low, high, threshold))
+        else:
+            row.update(ratio=None, ratio_ci=None, verdict="reference at random level")
+        rows[task] = row
+    return {"threshold": threshold, "model": [str(d) for d in model_sources],
+            "reference": [str(d) for d in reference_sources], "tasks": rows}
+
+
+def _cell(side: Mapping[str, Any]) -> str:
+    low, high = side["ci"]
+    episodes = side["episodes"]
+    per_run = f"{episodes[0]}" if len(set(episodes)) == 1 else f"{min(episodes)}-{max(episodes)}"
+    count = f"{per_run} episodes" if len(episodes) == 1 else f"{len(episodes)} runs x {per_run} episodes"
+    return f"{side['mean']:.1f} [{low:.1f}, {high:.1f}] ({count})"
+
+
+def markdown_table(comparison: Mapping[str, Any]) -> str:
+    """The comparison as a Markdown table, one row per task."""
+    threshold = comparison["threshold"]
+    lines = [f"Normalised score, mean [95% CI], and model / reference [95% CI: hierarchical bootstrap over seeds "
+             f"and episodes]; verdict against {threshold:g}:", "",
+             "| task | target | model | reference | model / reference | verdict |", "|---|---|---|---|---|---|"]
+    for task, row in comparison["tasks"].items():
+        ratio = "" if row["ratio"] is None else f"{row['ratio']:.2f} [{row['ratio_ci'][0]:.2f}, {row['ratio_ci'][1]:.2f}]"
+        target = "" if row["target"] is None else f"{row['target']:g}"  # a random policy has no target
+        lines.append(f"| {task} | {target} | {_cell(row['model'])} | {_cell(row['reference'])} | {ratio} "
+                     f"| {row['verdict']} |")
+    return "\n".join(lines) + "\n"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="generalist compare", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--model", nargs="+", required=True,
+                        help="evaluation directories (`generalist evaluate --out`) or study results of the model: one checkpoint, or the seeds of one recipe")
+    parser.add_argument("--reference", nargs="+", required=True, help="evaluation directories or study results of the reference's seeds")
+    parser.add_argument("--task", "--tasks", dest="tasks", nargs="+", help="default: every task finished in all of them")
+    parser.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD,
+                        help="the fraction of the reference to decide on (default: %(default)s)")
+    parser.add_argument("--out", help="also write the comparison as JSON here")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`generalist compare`: print the table (and write the JSON)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.threshold > 0:
+        parser.error(f"argument --threshold: must be a fraction above 0, got {args.threshold}")
+    comparison = compare(args.model, args.reference, args.tasks, args.threshold)
+    print(markdown_table(comparison), end="")
+    if args.out:
+        atomic_write_text(Path(args.out), json_text(comparison))
+    return 0

@@ -1,0 +1,80 @@
+"""`generalist compare`: the ratio of a model's score to its reference's, with a hierarchical
+bootstrap interval, on real harness output (random policies in real MuJoCo episodes), and its
+refusals of evaluations that are not comparable."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from generalist.cli import main as cli_main
+from generalist.errors import InvalidValueError, MissingFileError
+from generalist.evaluation import Settings, run_evaluation
+from generalist.evaluation.comparison import compare, markdown_table
+from generalist.evaluation.statistics import ratio_interval, recipe_means
+
+
+def test_ratio_interval_is_exact_for_constant_scores_and_scales() -> None:
+    ratio, low, high = ratio_interval([np.full(20, 45.0)], [np.full(10, 50.0), np.full(30, 50.0)])
+    assert (ratio, low, high) == pytest.approx((0.9, 0.9, 0.9))
+    rng = np.random.default_rng(1)
+    model, reference = [rng.normal(40, 10, 100)], [rng.normal(50, 10, 100) for _ in range(3)]
+    base = ratio_interval(model, reference)
+    doubled = ratio_interval([2 * model[0]], reference)
+    assert doubled == pytest.approx(tuple(2 * v for v in base))
+    assert base[1] < base[0] < base[2]
+
+
+def test_the_reference_interval_holds_the_seeds_spread() -> None:
+    """Two seeds 20 points apart: resampling the seeds widens the interval far beyond what the
+    same episodes pooled as one run give."""
+    rng = np.random.default_rng(0)
+    seeds = [rng.normal(30, 5, 100), rng.normal(50, 5, 100)]
+    hierarchical = np.percentile(recipe_means(seeds, np.random.default_rng(0)), [2.5, 97.5])
+    pooled = np.percentile(recipe_means([np.concatenate(seeds)], np.random.default_rng(0)), [2.5, 97.5])
+    assert hierarchical[1] - hierarchical[0] > 4 * (pooled[1] - pooled[0])
+    assert np.mean(recipe_means(seeds, np.random.default_rng(0))) == pytest.approx(40, abs=1)
+
+
+@pytest.fixture(scope="module")
+def evaluations(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
+    """Random-policy evaluations of Hopper cut at 10 steps (scores just above the random
+    reference, which is measured on whole episodes): two 'models', and one with another cut."""
+    root = tmp_path_factory.mktemp("evaluations")
+    dirs = {}
+    for name, episodes, max_steps in (("a", 6, 10), ("b", 4, 10), ("c", 4, 20)):
+        dirs[name] = str(root / name)
+        run_evaluation(["mujoco/hopper"], dirs[name], Settings(policy="random", episodes=episodes, max_steps=max_steps),
+                       num_envs=2, vectorization="sync")
+    return dirs
+
+
+def test_compare_reads_harness_output(evaluations: dict[str, str]) -> None:
+    comparison = compare([evaluations["a"]], [evaluations["b"]])
+    row = comparison["tasks"]["mujoco/hopper"]
+    assert row["target"] is None  # a random policy is conditioned on no return
+    assert row["model"]["episodes"] == [6] and row["reference"]["episodes"] == [4]
+    assert row["reference"]["ci"][0] > 0  # 10 steps of a random Hopper score above a random whole episode
+    assert row["ratio"] == pytest.approx(row["model"]["mean"] / row["reference"]["mean"])
+    assert row["ratio_ci"][0] <= row["ratio"] <= row["ratio_ci"][1]
+    assert row["verdict"] in ("at least", "below", "undecided")
+    assert f"(6 episodes) | {row['reference']['mean']:.1f} [" in markdown_table(comparison)
+
+
+def test_compare_refuses_other_episode_settings_and_missing_tasks(evaluations: dict[str, str], tmp_path) -> None:
+    with pytest.raises(InvalidValueError, match=r"mujoco/hopper: the evaluations differ in max_steps"):
+        compare([evaluations["a"]], [evaluations["c"]])
+    with pytest.raises(MissingFileError, match=r"mujoco/walker2d: no finished evaluation in"):
+        compare([evaluations["a"]], [evaluations["b"]], tasks=["mujoco/walker2d"])
+    with pytest.raises(MissingFileError, match="expected a directory written by `generalist evaluate --out`"):
+        compare([str(tmp_path)], [evaluations["b"]])
+
+
+def test_the_cli_prints_the_table_and_writes_json(evaluations: dict[str, str], tmp_path, capsys) -> None:
+    out = tmp_path / "comparison.json"
+    assert cli_main(["compare", "--model", evaluations["a"], "--reference", evaluations["b"], "--out", str(out)]) == 0
+    assert "| mujoco/hopper |  | " in capsys.readouterr().out
+    assert json.loads(out.read_text())["tasks"]["mujoco/hopper"]["model"]["episodes"] == [6]
+    with pytest.raises(SystemExit):
+        cli_main(["compare", "--model", evaluations["a"], "--reference", evaluations["b"], "--threshold", "0"])
