@@ -197,6 +197,18 @@ def test_each_environment_gets_its_own_mission(monkeypatch):
     assert len({m for given, _, _ in calls for m in given}) > 3, "new episodes should bring new missions"
 
 
+def test_a_seed_offset_plays_the_later_episodes_of_the_card() -> None:
+    """Held-out episodes: an offset of 2 plays the card's seeds 2 and 3, the same episodes a run
+    of 4 plays last (a random policy is seeded by the episode's seed)."""
+    base = get_task("babyai/goto-redball").evaluation.seed_base
+    four = evaluate_task("babyai/goto-redball", episodes=4, num_envs=2, vectorization="sync")["episodes"]
+    later = evaluate_task("babyai/goto-redball", episodes=2, num_envs=2, vectorization="sync", seed_offset=2)["episodes"]
+    assert [e["seed"] for e in later] == [base + 2, base + 3]
+    assert later == four[2:]
+    with pytest.raises(InvalidValueError, match=r"goto-redball: seed_offset must be"):
+        evaluate_task("babyai/goto-redball", episodes=2, seed_offset=-1)
+
+
 def test_resume_after_a_crashed_task(tmp_path, monkeypatch):
     tasks = ["babyai/goto-redball", "mujoco/hopper"]
     settings = Settings(policy="random", episodes=2, max_steps=5)

@@ -31,6 +31,8 @@ SETTINGS_FLAGS: dict[str, dict[str, Any]] = {
     "max_steps": {"type": checks.count(1), "help": "cut episodes after this many steps (tests, smoke runs)"},
     "temperature": {"help": "0: greedy; >0: sample discrete actions"},
     "precision": {"choices": PRECISIONS, "help": "the model's maths: fp32, or bf16 autocast (docs/performance.md)"},
+    "seed_offset": {"type": checks.count(0),
+                    "help": "skip the card's first seeds (episode i: seed_base + offset + i): held-out episodes to confirm a choice"},
     "dataset_quality": {"help": "dataset quality for --offline-metrics, e.g. expert"},
 }
 

@@ -107,16 +107,20 @@ def run_episodes(env: Any, policy: Policy, task: TaskSpec, jobs: Sequence[tuple[
 def evaluate_task(task: str | TaskSpec, model: PDiTForMultiTask | None = None, *, episodes: int | None = None,
                   target_returns: Sequence[float] | None = None, num_envs: int = DEFAULT_NUM_ENVS, vectorization: str | None = None,
                   max_steps: int | None = None, temperature: float = 0.0,
-                  use_cache: bool | None = None, precision: str = "fp32") -> dict[str, Any]:
+                  use_cache: bool | None = None, precision: str = "fp32", seed_offset: int = 0) -> dict[str, Any]:
     """Evaluate `model` (None: a uniform random policy) on one task; nothing is written.
 
     `episodes` / `target_returns` default to the task card's; a random policy ignores targets.
+    `seed_offset` skips the card's first seeds: episode i uses `seed_base + seed_offset + i`, so a
+    choice made on the first episodes can be confirmed on episodes no choice has seen.
     Returns `{"episodes": [records], "summary": {...}, "timing": {...}}`.
     """
     card = get_task(task)
     for value, where in ((episodes, "episodes"), (num_envs, "num_envs"), (max_steps, "max_steps")):
         checks.require(value, checks.optional(checks.integer(1)), f"{card.name}: {where}")
-    protocol = card.evaluation if episodes is None else dataclasses.replace(card.evaluation, episodes=episodes)
+    checks.require(seed_offset, checks.integer(0), f"{card.name}: seed_offset")
+    protocol = dataclasses.replace(card.evaluation, episodes=episodes or card.evaluation.episodes,
+                                   seed_base=card.evaluation.seed_base + seed_offset)
     targets = list(target_returns or protocol.target_returns) if model is not None else [None]
     jobs = [(seed, target) for target in targets for seed in protocol.seeds]
     n = min(num_envs, len(jobs))

@@ -42,6 +42,7 @@ class Settings:
     max_steps: int | None = None
     temperature: float = 0.0
     precision: str = "fp32"
+    seed_offset: int = 0
     dataset_quality: str | None = None
     heldout_fraction: float = 0.1
 
@@ -108,7 +109,7 @@ def run_evaluation(tasks: Sequence[str], out_dir: str | Path, settings: Settings
             record.update(evaluate_task(task, model, episodes=settings.episodes, target_returns=settings.target_returns,
                                         num_envs=num_envs, vectorization=vectorization, max_steps=settings.max_steps,
                                         temperature=settings.temperature, use_cache=use_cache,
-                                        precision=settings.precision))
+                                        precision=settings.precision, seed_offset=settings.seed_offset))
             if settings.dataset_quality is not None:
                 record["offline"] = _offline(model, task, settings, num_envs, use_cache)
             record["status"] = "done"
