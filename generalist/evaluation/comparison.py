@@ -34,7 +34,7 @@ from ..io import atomic_write_text
 from ..tasks import get_task
 from .harness import Settings
 from .reports import headline_scores, json_text
-from .statistics import BOOTSTRAP_SEED, CONFIDENCE, ratio_interval, recipe_means
+from .statistics import ratio_interval, recipe_interval
 
 #: Settings that change what an episode is; evaluations that differ in them are not comparable.
 EPISODE_SETTINGS = ("max_steps", "temperature", "precision")
@@ -122,7 +122,6 @@ def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str
     chosen = list(tasks) if tasks else common
     if not chosen:
         raise InvalidValueError("no task is finished in every evaluation directory given")
-    tail = 100 * (1 - CONFIDENCE) / 2
     rows = {}
     for task in chosen:
         _check_comparable(task, {d: found[task] for d, found in loaded.items()})
@@ -130,9 +129,8 @@ def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str
         reference = [loaded[str(d)][task].scores for d in reference_sources]
         row: dict[str, Any] = {"target": loaded[str(model_sources[0])][task].target}
         for side, runs in (("model", model), ("reference", reference)):
-            low, high = np.percentile(recipe_means(runs, np.random.default_rng(BOOTSTRAP_SEED)), [tail, 100 - tail])
-            row[side] = {"mean": float(np.mean([r.mean() for r in runs])), "ci": [float(low), float(high)],
-                         "runs": len(runs), "episodes": [int(r.size) for r in runs]}
+            mean, low, high = recipe_interval(runs)
+            row[side] = {"mean": mean, "ci": [low, high], "runs": len(runs), "episodes": [int(r.size) for r in runs]}
         if row["reference"]["ci"][0] > 0:
             ratio, low, high = ratio_interval(model, reference)
             row.update(ratio=ratio, ratio_ci=[low, high], verdict=_verdict(low, high, threshold))

@@ -40,7 +40,10 @@ def bootstrap_ci(strata: Sequence[np.ndarray], statistic: Callable[[list[np.ndar
     replacement. `statistic` maps the resampled strata, each [samples, n_i], to [samples] values."""
     rng = np.random.default_rng(seed)
     resampled = [np.asarray(s, np.float64)[rng.integers(0, len(s), size=(samples, len(s)))] for s in strata]
-    values = statistic(resampled)
+    return _percentile_interval(statistic(resampled), confidence)
+
+
+def _percentile_interval(values: np.ndarray, confidence: float) -> tuple[float, float]:
     tail = 100 * (1 - confidence) / 2
     low, high = np.percentile(values, [tail, 100 - tail])
     return float(low), float(high)
@@ -79,6 +82,14 @@ def recipe_means(runs: Sequence[Sequence[float] | np.ndarray], rng: np.random.Ge
     return total / len(arrays)
 
 
+def recipe_interval(runs: Sequence[Sequence[float] | np.ndarray], samples: int = BOOTSTRAP_SAMPLES,
+                    seed: int = BOOTSTRAP_SEED, confidence: float = CONFIDENCE) -> tuple[float, float, float]:
+    """A recipe's mean score (the mean of its runs' means) and its percentile interval from
+    `recipe_means`."""
+    mean = float(np.mean([np.mean(r) for r in runs]))
+    return (mean, *_percentile_interval(recipe_means(runs, np.random.default_rng(seed), samples), confidence))
+
+
 def ratio_interval(candidate: Sequence[Sequence[float] | np.ndarray], reference: Sequence[Sequence[float] | np.ndarray],
                    samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED,
                    confidence: float = CONFIDENCE) -> tuple[float, float, float]:
@@ -89,9 +100,7 @@ def ratio_interval(candidate: Sequence[Sequence[float] | np.ndarray], reference:
     rng = np.random.default_rng(seed)
     ratio = np.mean([np.mean(r) for r in candidate]) / np.mean([np.mean(r) for r in reference])
     values = recipe_means(candidate, rng, samples) / recipe_means(reference, rng, samples)
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(values, [tail, 100 - tail])
-    return float(ratio), float(low), float(high)
+    return (float(ratio), *_percentile_interval(values, confidence))
 
 
 def success(task: TaskSpec, episode_return: float) -> bool | None:
