@@ -39,13 +39,16 @@ def test_the_reference_interval_holds_the_seeds_spread() -> None:
 
 @pytest.fixture(scope="module")
 def evaluations(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    """Random-policy evaluations of Hopper cut at 10 steps (scores just above the random
-    reference, which is measured on whole episodes): two 'models', and one with another cut."""
+    """Random-policy evaluations cut at 10 steps: of Hopper (scores just above the random
+    reference, which is measured on whole episodes), one with another cut, one of Hopper and
+    GoToRedBall, and one of GoToRedBall alone (a random BabyAI policy scores at its reference)."""
     root = tmp_path_factory.mktemp("evaluations")
     dirs = {}
-    for name, episodes, max_steps in (("a", 6, 10), ("b", 4, 10), ("c", 4, 20)):
+    hopper, both, babyai = ["mujoco/hopper"], ["mujoco/hopper", "babyai/goto-redball"], ["babyai/goto-redball"]
+    for name, tasks, episodes, max_steps in (("a", hopper, 6, 10), ("b", hopper, 4, 10), ("c", hopper, 4, 20),
+                                             ("both", both, 4, 10), ("babyai", babyai, 4, 10)):
         dirs[name] = str(root / name)
-        run_evaluation(["mujoco/hopper"], dirs[name], Settings(policy="random", episodes=episodes, max_steps=max_steps),
+        run_evaluation(tasks, dirs[name], Settings(policy="random", episodes=episodes, max_steps=max_steps),
                        num_envs=2, vectorization="sync")
     return dirs
 
@@ -60,6 +63,19 @@ def test_compare_reads_harness_output(evaluations: dict[str, str]) -> None:
     assert row["ratio_ci"][0] <= row["ratio"] <= row["ratio_ci"][1]
     assert row["verdict"] in ("at least", "below", "undecided")
     assert f"(6 episodes) | {row['reference']['mean']:.1f} [" in markdown_table(comparison)
+
+
+def test_each_task_takes_the_references_that_hold_it(evaluations: dict[str, str]) -> None:
+    """Single-task references, one source per task, passed at once: each task is compared with its
+    own; a reference at the random policy's level gets no ratio."""
+    rows = compare([evaluations["both"]], [evaluations["b"], evaluations["babyai"]])["tasks"]
+    assert set(rows) == {"mujoco/hopper", "babyai/goto-redball"}
+    assert rows["mujoco/hopper"]["reference_sources"] == [evaluations["b"]]
+    assert rows["babyai/goto-redball"]["reference_sources"] == [evaluations["babyai"]]
+    assert rows["babyai/goto-redball"]["ratio"] is None
+    assert rows["babyai/goto-redball"]["verdict"] == "reference at random level"
+    with pytest.raises(MissingFileError, match=r"babyai/goto-redball: no reference source holds it"):
+        compare([evaluations["both"]], [evaluations["b"]], tasks=["babyai/goto-redball"])
 
 
 def test_compare_refuses_other_episode_settings_and_missing_tasks(evaluations: dict[str, str], tmp_path) -> None:

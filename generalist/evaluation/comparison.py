@@ -7,16 +7,19 @@ reference is a recipe, not one checkpoint: its training seeds differ by as much 
 
 `generalist compare` reads directories written by `generalist evaluate --out` (one per
 checkpoint) or study results (`results/<study>/<run>-seed<N>.json`, which keep the headline
-target's returns: a committed reference needs no checkpoint). `--model` holds one checkpoint, or several seeds of one recipe; `--reference` the
-seeds of the reference. Per task finished in all of them it reports both means, the ratio and a
-95% interval from a hierarchical bootstrap (seeds, then each seed's episodes:
+target's returns: a committed reference needs no checkpoint). `--model` holds one checkpoint, or
+several seeds of one recipe, and every one of them must hold a task for it to be compared.
+`--reference` holds the references' runs: a task's reference is every source that holds it, so
+the seeds of one single-task run per task can be passed at once. Per task it reports both means,
+the ratio and a 95% interval from a hierarchical bootstrap (seeds, then each seed's episodes:
 `statistics.ratio_interval`), and a verdict against `--threshold`: at least (the interval lies
 above it), below (under it) or undecided. A reference whose interval reaches the random policy's
 score (0) gets no ratio, as in the study tables. Only the card's headline (first) target is used,
 and every evaluation must share it and the settings that change the episodes (step cut,
-temperature, precision): anything else is refused, naming the task and the directories.
+temperature, precision): anything else is refused, naming the task and the sources.
 
-    generalist compare --model runs/eval/release --reference runs/eval/ref-seed0 runs/eval/ref-seed1 --threshold 0.9
+    generalist compare --model evaluation/generalist \
+      --reference results/generalist/pdit-goto-redball-3000-steps-seed*.json results/generalist/pdit-entries17-hopper-3000-steps-seed*.json
 """
 from __future__ import annotations
 
@@ -112,22 +115,31 @@ def _verdict(low: float, high: float, threshold: float) -> str:
 def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str | Path], tasks: Sequence[str] | None = None,
             threshold: float = DEFAULT_THRESHOLD) -> dict[str, Any]:
     """Per task: the model's and the reference's mean normalised score with 95% intervals, their
-    ratio with its interval (where the reference is above random) and the verdict at `threshold`."""
-    loaded = {str(d): load_evaluations(d) for d in [*model_sources, *reference_sources]}
-    common = [t for t in loaded[str(model_sources[0])] if all(t in found for found in loaded.values())]
+    ratio with its interval (where the reference is above random) and the verdict at `threshold`.
+
+    Every model source must hold the task; a task's reference is every reference source that holds
+    it (single-task references are one run per task: pass them all at once)."""
+    models = {str(d): load_evaluations(d) for d in model_sources}
+    references = {str(d): load_evaluations(d) for d in reference_sources}
+    def referenced(task: str) -> dict[str, TaskEvaluation]:
+        return {d: found[task] for d, found in references.items() if task in found}
     for task in tasks or []:
-        missing = [d for d, found in loaded.items() if task not in found]
+        missing = [d for d, found in models.items() if task not in found]
         if missing:
             raise MissingFileError(f"{task}: no finished evaluation in {', '.join(missing)}")
-    chosen = list(tasks) if tasks else common
+        if not referenced(task):
+            raise MissingFileError(f"{task}: no reference source holds it")
+    first = next(iter(models.values()))
+    chosen = list(tasks) if tasks else [t for t in first if all(t in f for f in models.values()) and referenced(t)]
     if not chosen:
-        raise InvalidValueError("no task is finished in every evaluation directory given")
+        raise InvalidValueError("no task is finished in every model source and in a reference source")
     rows = {}
     for task in chosen:
-        _check_comparable(task, {d: found[task] for d, found in loaded.items()})
-        model = [loaded[str(d)][task].scores for d in model_sources]
-        reference = [loaded[str(d)][task].scores for d in reference_sources]
-        row: dict[str, Any] = {"target": loaded[str(model_sources[0])][task].target}
+        against = referenced(task)
+        _check_comparable(task, {**{d: found[task] for d, found in models.items()}, **against})
+        model = [found[task].scores for found in models.values()]
+        reference = [evaluation.scores for evaluation in against.values()]
+        row: dict[str, Any] = {"target": first[task].target, "reference_sources": list(against)}
         for side, runs in (("model", model), ("reference", reference)):
             mean, low, high = recipe_interval(runs)
             row[side] = {"mean": mean, "ci": [low, high], "runs": len(runs), "episodes": [int(r.size) for r in runs]}
@@ -137,8 +149,7 @@ def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str
         else:
             row.update(ratio=None, ratio_ci=None, verdict="reference at random level")
         rows[task] = row
-    return {"threshold": threshold, "model": [str(d) for d in model_sources],
-            "reference": [str(d) for d in reference_sources], "tasks": rows}
+    return {"threshold": threshold, "model": list(models), "reference": list(references), "tasks": rows}
 
 
 def _cell(side: Mapping[str, Any]) -> str:
