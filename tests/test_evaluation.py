@@ -123,6 +123,23 @@ def test_vectorized_evaluation_one_task_per_domain_end_to_end(checkpoint, tmp_pa
     assert "model-index" in card and "mujoco/hopper" in card
 
 
+def test_a_model_card_holds_every_task_its_checkpoint_finished_under_out(checkpoint, tmp_path):
+    """Per-domain episode counts in several commands, one card: the second command's card keeps the
+    first's task; a task another checkpoint finished in the same directory stays out of it."""
+    import shutil
+
+    out, other = str(tmp_path / "eval"), tmp_path / "other"
+    shutil.copytree(checkpoint, other)
+    common = ["--num-envs", "2", "--max-steps", "5", "--vectorization", "sync", "--out", out]
+    assert evaluation.main(["--model", str(other), "--task", "atari/pong", "--episodes", "2", *common]) == 0
+    assert evaluation.main(["--model", str(checkpoint), "--task", "babyai/goto-redball", "--episodes", "2", *common]) == 0
+    assert evaluation.main(["--model", str(checkpoint), "--task", "mujoco/hopper", "--episodes", "3", *common,
+                            "--write-model-card"]) == 0
+    card = (checkpoint / "README.md").read_text()
+    assert "| babyai/goto-redball | 2 |" in card and "| mujoco/hopper | 3 |" in card
+    assert "atari/pong |" not in card.split("## Evaluation", 1)[1]
+
+
 def test_video_of_an_episode(checkpoint, tmp_path):
     model = factory.load_model(checkpoint, "cpu")
     path = evaluation.record_video("babyai/goto-redball", model, tmp_path / "episode.gif", seed=100000, max_steps=6)

@@ -15,7 +15,7 @@ from ..arguments import add_settings_flags, settings_from_flags
 from ..factory import HUB_PREFIX, load_model
 from ..precision import PRECISIONS
 from .episode_loop import DEFAULT_NUM_ENVS
-from .harness import Settings, check_tasks, run_evaluation, weights_digest
+from .harness import Settings, check_tasks, finished_records, run_evaluation, weights_digest
 from .reports import write_model_card, write_reports
 
 logger = logging.getLogger(__name__)
@@ -50,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--device", help="default: cuda when available, else cpu")
     parser.add_argument("--out", help="results directory (default: evaluation/<model dir name> or evaluation/random)")
     parser.add_argument("--videos", action="store_true", help="a GIF of each task's first episode")
-    parser.add_argument("--write-model-card", action="store_true", help="write the results into the checkpoint's README.md")
+    parser.add_argument("--write-model-card", action="store_true",
+                        help="write the results of every task this checkpoint finished under --out into its README.md")
     parser.add_argument("--offline-metrics", action="store_true", help="action accuracy / MSE on held-out dataset episodes")
     return parser
 
@@ -76,7 +77,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              vectorization=args.vectorization, use_cache=False if args.no_cache else None,
                              videos=args.videos)
     write_reports(out, results)
-    if args.write_model_card:
-        logger.info("model card: %s", write_model_card(args.model, model, results))
+    if args.write_model_card:  # every task this checkpoint finished under --out: evaluations in several commands
+        card = {**finished_records(out, settings.model, settings.weights), **results}
+        logger.info("model card: %s", write_model_card(args.model, model, card))
     logger.info("results: %s", out / "results.md")
     return int(any(r["status"] != "done" for r in results.values()))

@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import InvalidValueError, MissingFileError
 from ..io import atomic_write_text
 from ..tasks import get_task
-from .harness import Settings
+from .harness import Settings, finished_records
 from .reports import headline_scores, json_text
 from .statistics import ratio_interval, recipe_interval
 
@@ -54,17 +54,12 @@ class TaskEvaluation:
 
 
 def _from_harness_dir(root: Path) -> dict[str, TaskEvaluation]:
-    paths = sorted((root / "tasks").glob("*/*.json"))
-    if not paths:
-        raise MissingFileError(f"{root}: no task records (tasks/<domain>/<task>.json); expected a directory "
+    records = finished_records(root)
+    if not records:
+        raise MissingFileError(f"{root}: no finished task records (tasks/<domain>/<task>.json); expected a directory "
                                "written by `generalist evaluate --out` or a study result (results/<study>/*.json)")
-    found = {}
-    for path in paths:
-        record = json.loads(path.read_text(encoding="utf-8"))
-        if record.get("status") == "done":
-            found[record["task"]] = TaskEvaluation(record["summary"]["target"], headline_scores(record),
-                                                   {k: record["settings"].get(k) for k in EPISODE_SETTINGS})
-    return found
+    return {task: TaskEvaluation(r["summary"]["target"], headline_scores(r), {k: r["settings"].get(k) for k in EPISODE_SETTINGS})
+            for task, r in records.items()}
 
 
 def _from_study_result(path: Path) -> dict[str, TaskEvaluation]:

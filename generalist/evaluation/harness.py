@@ -64,6 +64,19 @@ def _finished(path: Path, settings: Settings) -> dict[str, Any] | None:
     return record if record.get("status") == "done" and record.get("settings") == settings.to_dict() else None
 
 
+def finished_records(out_dir: str | Path, model: str | None = None, weights: str | None = None) -> dict[str, dict[str, Any]]:
+    """{task: record} of the finished tasks under `out_dir/tasks/`; with `model` / `weights`, only
+    those of that checkpoint (its resolved path and weights digest, as `Settings` records them)."""
+    found = {}
+    for path in sorted((Path(out_dir) / "tasks").glob("*/*.json")):
+        record = json.loads(path.read_text(encoding="utf-8"))
+        same = all(value is None or record.get("settings", {}).get(key) == value
+                   for key, value in (("model", model), ("weights", weights)))
+        if record.get("status") == "done" and same:
+            found[record["task"]] = record
+    return found
+
+
 def weights_digest(model_dir: str | Path) -> str:
     """SHA-256 of a checkpoint's safetensors files: results of overwritten weights are not reused."""
     digest = hashlib.sha256()
