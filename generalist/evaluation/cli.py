@@ -78,7 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              videos=args.videos)
     write_reports(out, results)
     if args.write_model_card:  # every task this checkpoint finished under --out: evaluations in several commands
-        card = {**finished_records(out, settings.model, settings.weights), **results}
+        finished = {**finished_records(out, settings.model, settings.weights), **results}
+        card = {task: finished[task] for task in model.config.task_names if task in finished}  # the model's order
         logger.info("model card: %s", write_model_card(args.model, model, card))
     logger.info("results: %s", out / "results.md")
     return int(any(r["status"] != "done" for r in results.values()))
