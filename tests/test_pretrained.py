@@ -1,6 +1,8 @@
 """The released checkpoints load from a fresh clone and play at the level their cards report."""
 from __future__ import annotations
 
+import json
+
 import pytest
 from transformers import AutoModel
 
@@ -50,15 +52,32 @@ GENERALIST_TASKS = ["babyai/goto-redball", "babyai/goto-local", "babyai/pickup-l
                     "atari/pong", "atari/breakout"]
 
 
-def test_the_generalist_release_loads_with_every_task_and_its_statistics() -> None:
-    model = AutoModel.from_pretrained(GENERALIST)
+GENERALIST_START = spec_dir("pretrained") / "generalist-small-33000-steps"
+
+
+@pytest.mark.parametrize("release, card_episodes", [(GENERALIST, {"babyai": 100, "mujoco": 100, "atari": 10}),
+                                                    (GENERALIST_START, {"babyai": 20, "mujoco": 20, "atari": 20})])
+def test_the_generalist_releases_load_with_every_task_and_their_statistics(release, card_episodes) -> None:
+    model = AutoModel.from_pretrained(release)
     assert model.config.task_names == GENERALIST_TASKS
     for task in ("mujoco/hopper", "mujoco/halfcheetah", "mujoco/walker2d"):  # the statistics travel with it
         mean, std = model.tokenizer.get_normalization(task)
         assert mean.shape == std.shape == (get_task(task).state_dim,) and bool((std > 0).all())
-    assert (GENERALIST / "model.safetensors").stat().st_size < 50 * 2 ** 20
-    card = (GENERALIST / "README.md").read_text(encoding="utf-8")
-    assert all(f"| {task} | 20 |" in card for task in GENERALIST_TASKS)
+    assert (release / "model.safetensors").stat().st_size < 50 * 2 ** 20
+    card = (release / "README.md").read_text(encoding="utf-8")
+    assert all(f"| {task} | {card_episodes[get_task(task).domain]} |" in card for task in GENERALIST_TASKS)
+
+
+def test_the_release_is_the_merge_its_record_names() -> None:
+    """merge.json names the committed start by the digest of its weights, and the same network."""
+    from generalist.evaluation import weights_digest
+
+    record = json.loads((GENERALIST / "merge.json").read_text(encoding="utf-8"))
+    start = record["sources"][0]
+    assert start["model"] == "pretrained/generalist-small-33000-steps" and start["weight"] == 0.5
+    assert start["model.safetensors sha256"] == weights_digest(GENERALIST_START)
+    assert weights_digest(GENERALIST) != weights_digest(GENERALIST_START)
+    assert AutoModel.from_pretrained(GENERALIST).tokenizer.to_dict() == AutoModel.from_pretrained(GENERALIST_START).tokenizer.to_dict()
 
 
 @pytest.mark.slow

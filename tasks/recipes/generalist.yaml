@@ -6,9 +6,10 @@
 # trained 1,000 steps is its reference (tasks/studies/generalist.yaml). Measured step cost here
 # (one thread, batch 64, bf16): about 0.25 s on BabyAI, 0.2 s on MuJoCo, 0.85 s on Atari batches.
 # `generalist-paper` holds the GPU size.
-# The released pretrained/generalist-small is this recipe with `--set tokenizer.entries_per_patch=17`
-# (each MuJoCo state one perceiving token; docs/generalist.md), kept an override so the study's
-# per-entry runs stay what they were.
+# pretrained/generalist-small-33000-steps is this recipe with `--set tokenizer.entries_per_patch=17`
+# (each MuJoCo state one perceiving token; docs/generalist.md) and 33,000 steps, kept an override
+# so the study's per-entry runs stay what they were; the release, pretrained/generalist-small, is
+# the average of its weights with those of a 3,000-step fine-tune of it (`generalist merge`).
 mixture: generalist
 datasets:
   default: expert

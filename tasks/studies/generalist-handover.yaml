@@ -50,12 +50,13 @@ runs:
   walker2d-weight5-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, reweight.mujoco/walker2d=5], seeds: [0, 1, 2]}
   # the weight-3 lever for twice the steps: Walker2d gets about 1,400 more steps instead of 700
   walker2d-weight3-6000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=6000, training.init_from=runs/generalist-handover/generalist-entries17-33000-steps-seed0/model, reweight.mujoco/walker2d=3], seeds: [0, 1]}
-  # the weight-3 lever again, from the committed release (pretrained/generalist-small, the 3x run's
-  # model) and on a second collection: a candidate to release in its place (it did not hold up:
-  # each seed falls below 0.9 of a reference on another task, docs/generalist.md)
-  walker2d-weight3-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small, reweight.mujoco/walker2d=3], seeds: [0, 1]}
+  # the weight-3 lever again, from the committed 3x run's model (the release until 2026-12-21, now
+  # pretrained/generalist-small-33000-steps; its results name it by its old path) and on a second
+  # collection: each seed falls below 0.9 of a reference on another task, but the average of seed
+  # 0's weights with its start's is the release now (pretrained/generalist-small, docs/generalist.md)
+  walker2d-weight3-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small-33000-steps, reweight.mujoco/walker2d=3], seeds: [0, 1]}
   # its control on the same collection: 3,000 steps from the release on the unchanged mixture
-  expert-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small], seeds: [0]}
+  expert-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small-33000-steps], seeds: [0]}
   # how the observation reaches the decider: the observation shortcut (beyond the paper; on
   # PutNextLocal alone it took `pdit` from 0.10 to 0.32 success, docs/babyai.md) added to the 3x
   # model, starting with no effect (its maps at zero), 3,000 steps on the unchanged data

@@ -65,7 +65,7 @@ runs:
   dt-entries17-walker2d-medium-replay: {overrides: ["mixture={mujoco/walker2d: 1.0}", datasets.mujoco/walker2d=medium-replay, training.steps=1000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0]}
   # the single-task references of generalist-entries17-33000-steps: 3,000 steps each (MuJoCo:
   # five seeds for Hopper and Walker2d, the single-seed spread being as large as the gaps measured)
-  pdit-goto-redball-3000-steps: {overrides: ["mixture={babyai/goto-redball: 1.0}", training.steps=3000], seeds: [0]}
+  pdit-goto-redball-3000-steps: {overrides: ["mixture={babyai/goto-redball: 1.0}", training.steps=3000], seeds: [0, 1, 2]}
   pdit-goto-local-3000-steps: {overrides: ["mixture={babyai/goto-local: 1.0}", training.steps=3000], seeds: [0]}
   pdit-pickup-loc-3000-steps: {overrides: ["mixture={babyai/pickup-loc: 1.0}", training.steps=3000], seeds: [0]}
   pdit-putnext-local-3000-steps: {overrides: ["mixture={babyai/putnext-local: 1.0}", training.steps=3000], seeds: [0]}
