@@ -34,7 +34,6 @@ import numpy as np
 
 from ..errors import InvalidValueError, MissingFileError
 from ..io import atomic_write_text
-from ..tasks import get_task
 from .harness import Settings, finished_records
 from .reports import headline_scores, json_text
 from .statistics import ratio_interval, recipe_interval
@@ -70,9 +69,10 @@ def _from_study_result(path: Path) -> dict[str, TaskEvaluation]:
     if not isinstance(tasks, dict) or not all("returns" in t for t in tasks.values()):
         raise InvalidValueError(f"{path}: not a study result (expected evaluation.tasks.<task>.returns, as "
                                 "results/<study>/<run>-seed<N>.json hold)")
+    from ..studies import episode_scores
+
     defaults = Settings().to_dict()
-    return {task: TaskEvaluation(t["target"], np.atleast_1d(get_task(task).normalized_score(np.asarray(t["returns"], np.float64))),
-                                 {k: defaults[k] for k in EPISODE_SETTINGS})
+    return {task: TaskEvaluation(t["target"], episode_scores(result, task)[0], {k: defaults[k] for k in EPISODE_SETTINGS})
             for task, t in tasks.items()}
 
 
