@@ -77,8 +77,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              vectorization=args.vectorization, use_cache=False if args.no_cache else None,
                              videos=args.videos)
     write_reports(out, results)
-    if args.write_model_card:  # every task this checkpoint finished under --out: evaluations in several commands
-        finished = {**finished_records(out, settings.model, settings.weights), **results}
+    if args.write_model_card:  # every task this checkpoint finished under --out (this command's are written already)
+        finished = finished_records(out, settings.model, settings.weights)
         card = {task: finished[task] for task in model.config.task_names if task in finished}  # the model's order
         logger.info("model card: %s", write_model_card(args.model, model, card))
     logger.info("results: %s", out / "results.md")
