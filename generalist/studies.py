@@ -702,12 +702,12 @@ def _task_table(tasks: Sequence[str], groups: Groups, qualities: dict[str, str],
         cells = [_score_cell(rows_of.get(task, []), task)[0] for rows_of in groups.values()]
         source = next((rows_of[task][0] for rows_of in groups.values() if task in rows_of), None)
         behaviour = f"{_behaviour_return(source, task):.4g}" if source else ""
-        first = groups[names[0]].get(task, [])
-        expert = f"{sum(float(episode_scores(r, task)[1].mean()) for r in first) / len(first):.1f}" if first else ""
+        first = [episode_scores(r, task) for r in groups[names[0]].get(task, [])]  # (normalised, expert) per seed
+        expert = f"{sum(float(e.mean()) for _, e in first) / len(first):.1f}" if first else ""
         reference = groups[names[1]].get(task, [])
         ratio = ""
         if first and reference and _above_random(reference, task):
-            ratio = "{:.2f} [{:.2f}, {:.2f}]".format(*ratio_interval([episode_scores(r, task)[0] for r in first],
+            ratio = "{:.2f} [{:.2f}, {:.2f}]".format(*ratio_interval([n for n, _ in first],
                                                                   [episode_scores(r, task)[0] for r in reference]))
         lines.append(f"| {_short(task)} | {qualities[task]} | {behaviour} | " + " | ".join(cells)
                      + f" | {expert} | {ratio} |")
