@@ -36,7 +36,7 @@ def _network(model: PDiTForMultiTask) -> dict:
     return {k: v for k, v in model.config.to_dict().items() if k not in _WRITER_KEYS}
 
 
-def _first_difference(a: dict, b: dict) -> str:
+def _differing_keys(a: dict, b: dict) -> str:
     keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
     return ", ".join(keys[:5])
 
@@ -47,13 +47,13 @@ def check_mergeable(models: Sequence[PDiTForMultiTask], names: Sequence[str]) ->
     for model, name in zip(models[1:], names[1:]):
         if (theirs := _network(model)) != (mine := _network(first)):
             raise InvalidValueError(f"merge: {name!r} is another network than {first_name!r} (config keys that "
-                                    f"differ: {_first_difference(mine, theirs)}); only checkpoints of one network merge")
+                                    f"differ: {_differing_keys(mine, theirs)}); only checkpoints of one network merge")
         if first.tokenizer is None or model.tokenizer is None:
             raise InvalidValueError(f"merge: {name if model.tokenizer is None else first_name!r} has no tokenizer; "
                                     "a merged model needs the one tokenizer its inputs were trained through")
         if (theirs := model.tokenizer.to_dict()) != (mine := first.tokenizer.to_dict()):
             raise InvalidValueError(f"merge: {name!r} has another tokenizer than {first_name!r} (keys that differ: "
-                                    f"{_first_difference(mine, theirs)}; normalisation statistics count): its "
+                                    f"{_differing_keys(mine, theirs)}; normalisation statistics count): its "
                                     "weights were trained on other inputs")
 
 
