@@ -8,11 +8,15 @@ import json
 import numpy as np
 import pytest
 
+from generalist import evaluation
 from generalist.cli import main as cli_main
 from generalist.errors import InvalidValueError, MissingFileError
 from generalist.evaluation import Settings, run_evaluation
 from generalist.evaluation.comparison import compare, markdown_table
 from generalist.evaluation.statistics import ratio_interval, recipe_means
+from generalist.factory import build_model
+
+from conftest import make_tokenizer
 
 
 def test_ratio_interval_is_exact_for_constant_scores_and_scales() -> None:
@@ -94,3 +98,25 @@ def test_the_cli_prints_the_table_and_writes_json(evaluations: dict[str, str], t
     assert json.loads(out.read_text())["tasks"]["mujoco/hopper"]["model"]["episodes"] == [6]
     with pytest.raises(SystemExit):
         cli_main(["compare", "--model", evaluations["a"], "--reference", evaluations["b"], "--threshold", "0"])
+
+
+def test_evaluations_of_one_checkpoint_pool_into_one_run(tmp_path) -> None:
+    """A tiny model's Hopper episodes 0-2 and 3-5 (`--seed-offset 3`), two directories, are the
+    same run as its six-episode evaluation: same scores, same interval, one run of six episodes;
+    passing the same episodes twice is refused, not counted as a second seed."""
+    checkpoint = tmp_path / "tiny"
+    build_model(["mujoco/hopper"], preset="tiny", tokenizer=make_tokenizer(["mujoco/hopper"])).save_pretrained(checkpoint)
+    def evaluate(name: str, episodes: int, offset: int) -> str:
+        out = str(tmp_path / name)
+        assert evaluation.main(["--model", str(checkpoint), "--task", "mujoco/hopper", "--episodes", str(episodes),
+                                "--seed-offset", str(offset), "--max-steps", "10", "--num-envs", "2",
+                                "--vectorization", "sync", "--out", out]) == 0
+        return out
+    first, later, whole = evaluate("first", 3, 0), evaluate("later", 3, 3), evaluate("whole", 6, 0)
+    reference = evaluate("reference", 4, 10)
+    pooled = compare([later, first], [reference])["tasks"]["mujoco/hopper"]
+    alone = compare([whole], [reference])["tasks"]["mujoco/hopper"]
+    assert pooled["model"]["runs"] == 1 and pooled["model"]["episodes"] == [6]
+    assert pooled["model"] == alone["model"] and pooled["ratio"] is not None and pooled["ratio_ci"] == alone["ratio_ci"]
+    with pytest.raises(InvalidValueError, match=r"mujoco/hopper: .* evaluated one checkpoint .* overlapping card seeds \(0-2 and 0-5\)"):
+        compare([first, whole], [reference])

@@ -18,6 +18,12 @@ score (0) gets no ratio, as in the study tables. Only the card's headline (first
 and every evaluation must share it and the settings that change the episodes (step cut,
 temperature, precision): anything else is refused, naming the task and the sources.
 
+Evaluations of one checkpoint (the same weights digest) on one side are one run, not several
+seeds: their episodes are pooled, so the cards' first 100 seeds and the next 100
+(`generalist evaluate --seed-offset 100`) make one 200-episode run. Counted as two seeds they
+would add a spread between "seeds" that is only episode noise, and the same episodes passed twice
+would count twice; evaluations of one checkpoint whose episodes overlap are refused.
+
     generalist compare --model evaluation/generalist \
       --reference results/generalist/pdit-goto-redball-3000-steps-seed*.json results/generalist/pdit-entries17-hopper-3000-steps-seed*.json
 """
@@ -46,10 +52,18 @@ DEFAULT_THRESHOLD = 0.9
 @dataclass(frozen=True)
 class TaskEvaluation:
     """One checkpoint's evaluation of one task: the headline target, the per-episode normalised
-    scores under it, and the settings that decide what an episode is."""
+    scores under it, the settings that decide what an episode is, and (for harness output) the
+    checkpoint's weights digest and the first card seed played (`seed_offset`)."""
     target: float | None
     scores: np.ndarray
     settings: dict[str, Any]
+    weights: str | None = None
+    seed_offset: int = 0
+
+    @property
+    def card_seeds(self) -> range:
+        """The indices of the card's episode seeds this evaluation played."""
+        return range(self.seed_offset, self.seed_offset + self.scores.size)
 
 
 def _from_harness_dir(root: Path) -> dict[str, TaskEvaluation]:
@@ -57,7 +71,8 @@ def _from_harness_dir(root: Path) -> dict[str, TaskEvaluation]:
     if not records:
         raise MissingFileError(f"{root}: no finished task records (tasks/<domain>/<task>.json); expected a directory "
                                "written by `generalist evaluate --out` or a study result (results/<study>/*.json)")
-    return {task: TaskEvaluation(r["summary"]["target"], headline_scores(r), {k: r["settings"].get(k) for k in EPISODE_SETTINGS})
+    return {task: TaskEvaluation(r["summary"]["target"], headline_scores(r), {k: r["settings"].get(k) for k in EPISODE_SETTINGS},
+                                 weights=r["settings"].get("weights"), seed_offset=r["settings"].get("seed_offset", 0))
             for task, r in records.items()}
 
 
@@ -99,6 +114,27 @@ def _check_comparable(task: str, evaluations: Mapping[str, TaskEvaluation]) -> N
                                     "protocol for the model and its reference")
 
 
+def _runs(task: str, evaluations: Mapping[str, TaskEvaluation]) -> list[np.ndarray]:
+    """One side's runs of a task: the evaluations of one checkpoint (weights digest) pooled in
+    card-seed order, every other source a run of its own. Overlapping episodes of one checkpoint
+    are refused: they would be counted twice."""
+    groups: dict[str, list[tuple[str, TaskEvaluation]]] = {}
+    for source, evaluation in evaluations.items():
+        groups.setdefault(evaluation.weights or f"source {source}", []).append((source, evaluation))
+    runs = []
+    for members in groups.values():
+        members.sort(key=lambda member: member[1].seed_offset)
+        for (before, earlier), (after, later) in zip(members, members[1:]):
+            if later.seed_offset < earlier.card_seeds.stop:
+                raise InvalidValueError(
+                    f"{task}: {before} and {after} evaluated one checkpoint (weights {str(earlier.weights)[:8]}) on "
+                    f"overlapping card seeds ({earlier.card_seeds.start}-{earlier.card_seeds.stop - 1} and "
+                    f"{later.card_seeds.start}-{later.card_seeds.stop - 1}); expected each episode once "
+                    "(`generalist evaluate --seed-offset` plays later seeds)")
+        runs.append(np.concatenate([evaluation.scores for _, evaluation in members]))
+    return runs
+
+
 def _verdict(low: float, high: float, threshold: float) -> str:
     if low >= threshold:
         return "at least"
@@ -132,8 +168,8 @@ def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str
     for task in chosen:
         against = referenced(task)
         _check_comparable(task, {**{d: found[task] for d, found in models.items()}, **against})
-        model = [found[task].scores for found in models.values()]
-        reference = [evaluation.scores for evaluation in against.values()]
+        model = _runs(task, {d: found[task] for d, found in models.items()})
+        reference = _runs(task, against)
         row: dict[str, Any] = {"target": first[task].target, "reference_sources": list(against)}
         for side, runs in (("model", model), ("reference", reference)):
             mean, low, high = recipe_interval(runs)
@@ -172,7 +208,8 @@ def markdown_table(comparison: Mapping[str, Any]) -> str:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="generalist compare", description=__doc__.split("\n\n")[0])
     parser.add_argument("--model", nargs="+", required=True,
-                        help="evaluation directories (`generalist evaluate --out`) or study results of the model: one checkpoint, or the seeds of one recipe")
+                        help="evaluation directories (`generalist evaluate --out`) or study results of the model: one checkpoint "
+                             "(its evaluations on disjoint seeds pool into one run), or the seeds of one recipe")
     parser.add_argument("--reference", nargs="+", required=True, help="evaluation directories or study results of the reference's seeds")
     parser.add_argument("--task", "--tasks", dest="tasks", nargs="+", help="default: every task finished in all of them")
     parser.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD,
