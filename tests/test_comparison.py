@@ -75,6 +75,8 @@ def test_each_task_takes_the_references_that_hold_it(evaluations: dict[str, str]
     rows = compare([evaluations["both"]], [evaluations["b"], evaluations["babyai"]])["tasks"]
     assert set(rows) == {"mujoco/hopper", "babyai/goto-redball"}
     assert rows["mujoco/hopper"]["reference_sources"] == [evaluations["b"]]
+    two = compare([evaluations["a"]], [evaluations["b"], evaluations["both"]])["tasks"]["mujoco/hopper"]["reference"]
+    assert two["runs"] == len(two["run_means"]) == 2 and two["mean"] == pytest.approx(np.mean(two["run_means"]))
     assert rows["babyai/goto-redball"]["reference_sources"] == [evaluations["babyai"]]
     assert rows["babyai/goto-redball"]["ratio"] is None
     assert rows["babyai/goto-redball"]["verdict"] == "reference at random level"
@@ -117,6 +119,7 @@ def test_evaluations_of_one_checkpoint_pool_into_one_run(tmp_path) -> None:
     pooled = compare([later, first], [reference])["tasks"]["mujoco/hopper"]
     alone = compare([whole], [reference])["tasks"]["mujoco/hopper"]
     assert pooled["model"]["runs"] == 1 and pooled["model"]["episodes"] == [6]
+    assert pooled["model"]["run_means"] == [pytest.approx(pooled["model"]["mean"])]
     assert pooled["model"] == alone["model"] and pooled["ratio"] is not None and pooled["ratio_ci"] == alone["ratio_ci"]
     with pytest.raises(InvalidValueError, match=r"mujoco/hopper: .* evaluated one checkpoint .* overlapping card seeds \(0-2 and 0-5\)"):
         compare([first, whole], [reference])

@@ -173,7 +173,8 @@ def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str
         row: dict[str, Any] = {"target": first[task].target, "reference_sources": list(against)}
         for side, runs in (("model", model), ("reference", reference)):
             mean, low, high = recipe_interval(runs)
-            row[side] = {"mean": mean, "ci": [low, high], "runs": len(runs), "episodes": [int(r.size) for r in runs]}
+            row[side] = {"mean": mean, "ci": [low, high], "runs": len(runs), "episodes": [int(r.size) for r in runs],
+                         "run_means": [float(r.mean()) for r in runs]}
         if row["reference"]["ci"][0] > 0:
             ratio, low, high = ratio_interval(model, reference)
             row.update(ratio=ratio, ratio_ci=[low, high], verdict=_verdict(low, high, threshold))
