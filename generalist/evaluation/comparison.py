@@ -166,10 +166,9 @@ def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str
         raise InvalidValueError("no task is finished in every model source and in a reference source")
     rows = {}
     for task in chosen:
-        against = referenced(task)
-        _check_comparable(task, {**{d: found[task] for d, found in models.items()}, **against})
-        model = _runs(task, {d: found[task] for d, found in models.items()})
-        reference = _runs(task, against)
+        mine, against = {d: found[task] for d, found in models.items()}, referenced(task)
+        _check_comparable(task, {**mine, **against})
+        model, reference = _runs(task, mine), _runs(task, against)
         row: dict[str, Any] = {"target": first[task].target, "reference_sources": list(against)}
         for side, runs in (("model", model), ("reference", reference)):
             mean, low, high = recipe_interval(runs)
