@@ -55,6 +55,11 @@ runs:
   # collection: each seed falls below 0.9 of a reference on another task, but the average of seed
   # 0's weights with its start's is the release now (pretrained/generalist-small, docs/generalist.md)
   walker2d-weight3-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small-33000-steps, reweight.mujoco/walker2d=3], seeds: [0, 1]}
+  # the weight-3 lever on the release's one undecided short task: GoToRedBall sampled 3x as often,
+  # 3,000 steps from the release itself (pretrained/generalist-small), unchanged data; the plan and
+  # the rule that could make one of them (or its average with the release) the release are in
+  # docs/generalist.md, "The GoToRedBall lever on the release", written before they trained
+  goto-redball-weight3-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small, reweight.babyai/goto-redball=3], seeds: [0, 1]}
   # its control on the same collection: 3,000 steps from the release on the unchanged mixture
   expert-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small-33000-steps], seeds: [0]}
   # how the observation reaches the decider: the observation shortcut (beyond the paper; on

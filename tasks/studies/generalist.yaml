@@ -72,7 +72,7 @@ runs:
   pdit-pickup-loc-3000-steps: {overrides: ["mixture={babyai/pickup-loc: 1.0}", training.steps=3000], seeds: [0]}
   pdit-putnext-local-3000-steps: {overrides: ["mixture={babyai/putnext-local: 1.0}", training.steps=3000], seeds: [0]}
   pdit-goto-obj-3000-steps: {overrides: ["mixture={babyai/goto-obj: 1.0}", training.steps=3000], seeds: [0]}
-  pdit-goto-seq-3000-steps: {overrides: ["mixture={babyai/goto-seq: 1.0}", training.steps=3000], seeds: [0]}
+  pdit-goto-seq-3000-steps: {overrides: ["mixture={babyai/goto-seq: 1.0}", training.steps=3000], seeds: [0, 1, 2]}
   pdit-entries17-hopper-3000-steps: {overrides: ["mixture={mujoco/hopper: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17], seeds: [0, 1, 2, 3, 4]}
   pdit-entries17-halfcheetah-3000-steps: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17], seeds: [0, 1, 2]}
   pdit-entries17-walker2d-3000-steps: {overrides: ["mixture={mujoco/walker2d: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17], seeds: [0, 1, 2, 3, 4, 5, 6, 7]}
