@@ -60,6 +60,9 @@ runs:
   # the rule that could make one of them (or its average with the release) the release are in
   # docs/generalist.md, "The GoToRedBall lever on the release", written before they trained
   goto-redball-weight3-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small, reweight.babyai/goto-redball=3], seeds: [0, 1]}
+  # the same at a third of the learning rate: every weight-3 fine-tune at 1e-3 (and its averages
+  # with 0.6 to 0.8 of it) cost Hopper and Walker2d, so a gentler step may keep them
+  goto-redball-weight3-release-lr3e-4-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, optimizer.lr=3.0e-4, training.init_from=pretrained/generalist-small, reweight.babyai/goto-redball=3], seeds: [0, 1]}
   # its control on the same collection: 3,000 steps from the release on the unchanged mixture
   expert-release-3000-steps: {overrides: [tokenizer.entries_per_patch=17, training.steps=3000, training.init_from=pretrained/generalist-small-33000-steps], seeds: [0]}
   # how the observation reaches the decider: the observation shortcut (beyond the paper; on
