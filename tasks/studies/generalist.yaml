@@ -66,14 +66,14 @@ runs:
   # the single-task references of generalist-entries17-33000-steps: 3,000 steps each (MuJoCo:
   # five seeds for Hopper and Walker2d, the single-seed spread being as large as the gaps measured;
   # the further seeds were trained on the second collection, results/generalist/avx2-collection/,
-  # to decide the release's ratios at 100 episodes: docs/generalist.md)
+  # to decide the release's ratios at 100 episodes and pdit against dt on Hopper: docs/generalist.md)
   pdit-goto-redball-3000-steps: {overrides: ["mixture={babyai/goto-redball: 1.0}", training.steps=3000], seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]}
   pdit-goto-local-3000-steps: {overrides: ["mixture={babyai/goto-local: 1.0}", training.steps=3000], seeds: [0, 1]}
   pdit-pickup-loc-3000-steps: {overrides: ["mixture={babyai/pickup-loc: 1.0}", training.steps=3000], seeds: [0]}
   pdit-putnext-local-3000-steps: {overrides: ["mixture={babyai/putnext-local: 1.0}", training.steps=3000], seeds: [0]}
   pdit-goto-obj-3000-steps: {overrides: ["mixture={babyai/goto-obj: 1.0}", training.steps=3000], seeds: [0]}
   pdit-goto-seq-3000-steps: {overrides: ["mixture={babyai/goto-seq: 1.0}", training.steps=3000], seeds: [0, 1, 2]}
-  pdit-entries17-hopper-3000-steps: {overrides: ["mixture={mujoco/hopper: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17], seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13]}
+  pdit-entries17-hopper-3000-steps: {overrides: ["mixture={mujoco/hopper: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17], seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]}
   pdit-entries17-halfcheetah-3000-steps: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17], seeds: [0, 1, 2]}
   pdit-entries17-walker2d-3000-steps: {overrides: ["mixture={mujoco/walker2d: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17], seeds: [0, 1, 2, 3, 4, 5, 6, 7]}
   pdit-pong-3000-steps: {overrides: ["mixture={atari/pong: 1.0}", training.steps=3000], seeds: [0]}
@@ -86,7 +86,7 @@ runs:
   dt-putnext-local-3000-steps: {overrides: ["mixture={babyai/putnext-local: 1.0}", training.steps=3000, model.variant=dt], seeds: [0]}
   dt-goto-obj-3000-steps: {overrides: ["mixture={babyai/goto-obj: 1.0}", training.steps=3000, model.variant=dt], seeds: [0]}
   dt-goto-seq-3000-steps: {overrides: ["mixture={babyai/goto-seq: 1.0}", training.steps=3000, model.variant=dt], seeds: [0]}
-  dt-entries17-hopper-3000-steps: {overrides: ["mixture={mujoco/hopper: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13]}
+  dt-entries17-hopper-3000-steps: {overrides: ["mixture={mujoco/hopper: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]}
   dt-entries17-halfcheetah-3000-steps: {overrides: ["mixture={mujoco/halfcheetah: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0, 1, 2]}
   dt-entries17-walker2d-3000-steps: {overrides: ["mixture={mujoco/walker2d: 1.0}", training.steps=3000, tokenizer.entries_per_patch=17, model.variant=dt], seeds: [0, 1, 2, 3, 4]}
   dt-pong-3000-steps: {overrides: ["mixture={atari/pong: 1.0}", training.steps=3000, model.variant=dt], seeds: [0]}
