@@ -19,3 +19,6 @@ evaluation:
 runs:
   pdit-goto-local-16000-steps: {overrides: ["mixture={babyai/goto-local: 1.0}"], seeds: [0]}
   pdit-film-goto-local-16000-steps: {overrides: ["mixture={babyai/goto-local: 1.0}", model.mission_film=true], seeds: [0]}
+  # `dt` read PutNextLocal's mission where `pdit` did not (the binding probe): does it read
+  # GoToLocal's at this scale?
+  dt-goto-local-16000-steps: {overrides: ["mixture={babyai/goto-local: 1.0}", model.variant=dt], seeds: [0]}
