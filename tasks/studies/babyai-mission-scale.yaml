@@ -3,10 +3,10 @@ description: >
   Does scale make `pdit` read BabyAI's missions (issue 12, docs/babyai.md)? The three mission
   levers of `babyai-film-probe` (FiLM, no return-to-go, contrast data) left every GoToLocal model's
   successes as search at 3000 steps on 12000 bot episodes: shown another episode's mission, each
-  succeeded about as often. This study takes the plain `pdit` and the FiLM `pdit` of that probe to
-  the BabyAI table's longest runs, 16000 steps (5.3x), on four times the bot episodes (48000), so
-  the windows drawn per step of data stay close to the probe's (4.4 against 3.3) and the steps do
-  not buy only overfitting. Same recipe otherwise: `small`, channel planes, K = 8, batch 64, lr 1e-3;
+  succeeded about as often. This study takes the plain `pdit` and the FiLM `pdit` of that probe,
+  and `dt`, to the BabyAI table's longest runs, 16000 steps (5.3x), on four times the bot
+  episodes (48000), so the windows drawn per step of data stay close to the probe's (4.4 against
+  3.3) and the steps do not buy only overfitting. Same recipe otherwise: `small`, channel planes, K = 8, batch 64, lr 1e-3;
   10% held out for the mission-reliance tool; success over the harness's 100 episodes (the cards'
   seeds, target return 1, greedy, last checkpoint).
 recipe: babyai-putnext-probe
