@@ -23,6 +23,10 @@ if TYPE_CHECKING:  # annotations only: configuration_pdit imports the model, whi
     from .tasks import ActionSpec
 
 BATCH_FIELDS = ("observations", "actions", "returns_to_go", "timesteps", "attention_mask")
+#: The optional field of a discrete task's sub-batch: the training targets when they are not the
+#: action inputs (the counterfactual windows, generalist.data.counterfactual); IGNORE_INDEX: no loss.
+LABELS = "labels"
+IGNORE_INDEX = -100
 
 
 @dataclass(frozen=True)
@@ -39,10 +43,11 @@ class TaskRows:
     actions: Tensor | None = None
     returns_to_go: Tensor | None = None
     timesteps: Tensor | None = None
+    labels: Tensor | None = None
 
     @classmethod
     def from_sub_batch(cls, task: TaskEntry, sub: Mapping[str, Any]) -> TaskRows:
-        return cls(task, **{field: sub[field] for field in BATCH_FIELDS})
+        return cls(task, **{field: sub[field] for field in BATCH_FIELDS}, labels=sub.get(LABELS))
 
     def require(self, field: str) -> Any:
         """The field, or an error naming the task and the field when the call did not give it."""
@@ -79,6 +84,8 @@ def check_sub_batch(task: TaskEntry, sub: Mapping[str, Any], max_window: int | N
     if sub["timesteps"].is_floating_point():
         raise ValueError(f"task {name!r}: field 'timesteps' must be an integer tensor")
     _check_actions(task, sub["actions"], mask)
+    if LABELS in sub:
+        _check_labels(task, sub[LABELS], mask)
     if not torch.isfinite(sub["returns_to_go"].float()).all():
         raise ValueError(f"task {name!r}: field 'returns_to_go' is not finite")
     check_observations(task, sub["observations"], lead)
@@ -104,6 +111,22 @@ def _check_actions(task: TaskEntry, actions: Tensor, mask: Tensor) -> None:
     if not torch.isfinite(real).all() or (real < low - 1e-6).any() or (real > high + 1e-6).any():
         raise ValueError(f"task {name!r}: field 'actions' leaves the action bounds "
                          f"[{list(action.low)}, {list(action.high)}] (or is not finite)")
+
+
+def _check_labels(task: TaskEntry, labels: Tensor, mask: Tensor) -> None:
+    """Labels: a discrete task's action ids, or IGNORE_INDEX, on the real timesteps."""
+    name, lead = task.name, tuple(mask.shape)
+    if not task.discrete:
+        raise ValueError(f"task {name!r}: field {LABELS!r} is for discrete tasks; a continuous task's targets are "
+                         f"its 'actions'")
+    if tuple(labels.shape) != lead or labels.is_floating_point():
+        raise ValueError(f"task {name!r}: field {LABELS!r} must be integer ids of shape {lead}; "
+                         f"got {labels.dtype} {tuple(labels.shape)}")
+    real = labels[mask]
+    bad = (real != IGNORE_INDEX) & ((real < 0) | (real >= task.action.n))
+    if bad.any():
+        raise ValueError(f"task {name!r}: field {LABELS!r} holds {int(real[bad][0])}; expected ids in "
+                         f"[0, {task.action.n}) or {IGNORE_INDEX} (no loss)")
 
 
 def check_observations(task: TaskEntry, obs: Mapping[str, Tensor], lead: tuple[int, ...]) -> None:

@@ -55,7 +55,7 @@ from .dropout import Dropout
 from .io import atomic_directory, atomic_write_text
 from .mission_film import MissionFiLM, cell_ids
 from .model_card import render_model_card
-from .model_inputs import TaskRows, action_bounds, check_observations, check_sub_batch
+from .model_inputs import IGNORE_INDEX, TaskRows, action_bounds, check_observations, check_sub_batch
 
 DECIDER_SLOTS = {"rtg-obs-act": ("rtg", "obs", "act"), "obs-act": ("obs", "act"), "obs": ("obs",)}
 
@@ -797,7 +797,13 @@ class PDiTForMultiTask(PDiTPreTrainedModel):
     def _task_loss(self, part: TaskRows, prediction: Tensor) -> Tensor:
         valid = part.attention_mask.bool()
         if part.task.discrete:
-            return self._discrete_loss(valid, part.actions.long(), prediction)
+            if part.labels is None:
+                return self._discrete_loss(valid, part.actions.long(), prediction)
+            labels = part.labels.long()  # targets other than the action inputs; IGNORE_INDEX takes no loss
+            valid = valid & (labels != IGNORE_INDEX)
+            if not valid.any():  # every step ignored: no loss, not the NaN of an empty mean
+                return prediction.sum() * 0.0
+            return self._discrete_loss(valid, labels, prediction)
         target = self._action_input(part.task, part.actions)
         return F.mse_loss(self._action_input(part.task, prediction)[valid], target[valid])
 

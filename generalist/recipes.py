@@ -172,6 +172,10 @@ class RecipeSettings:
                                       "generalist.data.heldout_split, which `generalist evaluate --offline-metrics` "
                                       "scores); 0 trains on every episode")
     loss_weights: dict[str, float] = setting({}, None, "per-task loss weights; tasks not named weigh 1", free=True)
+    counterfactual_fractions: dict[str, float] = setting(
+        {}, None, "per BabyAI task: the probability that a training window is shown its episode's other mission "
+        "and trained on the bot's actions for it (`counterfactual` data, generalist.data.counterfactual); "
+        "tasks not named: 0", free=True)
     output_dir: str = setting("runs/default", checks.text, "the run's directory (checkpoints, logs, the final model)")
 
 
@@ -280,8 +284,8 @@ def _value(recipe: dict[str, Any], dotted: str) -> Any:
 
 def validate_recipe(recipe: dict[str, Any]) -> None:
     """Refuse a recipe with a value of the wrong type or range, a model section that is not PDiTConfig
-    fields, an unknown task or mixture, or a `datasets` / `loss_weights` key naming a task outside
-    the mixture. Cheap (no data is read), so `train` runs it again on any recipe it is handed."""
+    fields, an unknown task or mixture, or a `datasets` / `loss_weights` / `counterfactual_fractions`
+    key naming a task outside the mixture. Cheap (no data is read), so `train` runs it again on any recipe it is handed."""
     for dotted, check in RULES.items():
         checks.require(_value(recipe, dotted), check, f"recipe key {dotted!r}")
     model = recipe["model"]
@@ -292,13 +296,15 @@ def validate_recipe(recipe: dict[str, Any]) -> None:
     tasks = mixture_weights(recipe)  # an unknown task or mixture fails here
     checks.require(recipe["datasets"], checks.mapping_of(checks.text), "recipe key 'datasets'")
     checks.require(recipe["loss_weights"], checks.mapping_of(checks.number(0.0)), "recipe key 'loss_weights'")
+    checks.require(recipe["counterfactual_fractions"], checks.mapping_of(checks.number(0.0, 1.0)),
+                   "recipe key 'counterfactual_fractions'")
     checks.require(recipe["tokenizer"], checks.mapping_of(lambda _: None), "recipe key 'tokenizer'")
     for key, value in recipe["tokenizer"].items():
         if key not in TOKENIZER_RULES:
             raise UnknownNameError(f"recipe key 'tokenizer.{key}' is unknown{checks.did_you_mean(key, TOKENIZER_RULES)}"
                                    f" (keys: {', '.join(TOKENIZER_RULES)})")
         checks.require(value, TOKENIZER_RULES[key], f"recipe key 'tokenizer.{key}'")
-    for section in ("datasets", "loss_weights"):
+    for section in ("datasets", "loss_weights", "counterfactual_fractions"):
         for name in recipe[section]:
             if section == "datasets" and (name == "default" or name in DOMAIN_MODALITY):
                 continue

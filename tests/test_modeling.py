@@ -576,3 +576,44 @@ def test_deciding_from_perception_needs_only_what_the_layout_reads(tokenizer):
         model.features_from_perception("atari/pong", model.perceive("atari/pong", sub["observations"]),
                                        attention_mask=sub["attention_mask"], actions=sub["actions"],
                                        timesteps=sub["timesteps"])
+
+
+def test_labels_are_the_discrete_targets_and_ignore_index_takes_no_loss(tokenizer):
+    """A sub-batch's `labels` (the counterfactual windows' targets) replace its actions as the
+    cross-entropy's targets, steps labelled IGNORE_INDEX and padding take no loss, and the action
+    inputs still feed the model: the predictions do not change with the labels."""
+    from generalist.model_inputs import IGNORE_INDEX
+
+    batch = mixed_batch(tokenizer, b=2, K=K)
+    task = "atari/pong"
+    batch[task]["actions"] = torch.tensor([[0, 3, 3, 2], [2, 2, 0, 0]])  # window 0's step 0 is padding
+    model = tiny(tokenizer)
+    labelled = clone(batch)
+    labelled[task]["labels"] = torch.tensor([[5, 1, IGNORE_INDEX, 4], [IGNORE_INDEX, 0, 5, 0]])
+    same = clone(batch)
+    same[task]["labels"] = batch[task]["actions"].clone()
+    with torch.no_grad():
+        base, out, unchanged = model(clone(batch)), model(labelled), model(same)
+    logits = out.predictions[task]
+    torch.testing.assert_close(logits, base.predictions[task])
+    steps = torch.nn.functional.cross_entropy(logits.reshape(-1, 6), labelled[task]["labels"].clamp(min=0).reshape(-1),
+                                              reduction="none").view(2, K)
+    counted = torch.tensor([[False, True, False, True], [False, True, True, True]])
+    torch.testing.assert_close(out.task_losses[task], steps[counted].mean())
+    torch.testing.assert_close(unchanged.task_losses[task], base.task_losses[task])
+    ignored = clone(batch)
+    ignored[task]["labels"] = torch.full((2, K), IGNORE_INDEX)
+    loss = model(ignored).task_losses[task]
+    assert loss.item() == 0.0 and loss.requires_grad
+
+
+def test_bad_labels_are_refused_naming_the_task_and_field(tokenizer):
+    batch = mixed_batch(tokenizer, b=2, K=K)
+    model = tiny(tokenizer)
+    batch["atari/pong"]["labels"] = torch.full((2, K), 6)
+    with pytest.raises(ValueError, match="task 'atari/pong': field 'labels' holds 6; expected ids in \\[0, 6\\) or -100"):
+        model(clone(batch))
+    batch["atari/pong"].pop("labels")
+    batch["mujoco/hopper"]["labels"] = torch.zeros(2, K, dtype=torch.long)
+    with pytest.raises(ValueError, match="task 'mujoco/hopper': field 'labels' is for discrete tasks"):
+        model(clone(batch))

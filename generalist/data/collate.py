@@ -1,7 +1,7 @@
 """Collation: the sampler's raw numpy windows -> the model batch of docs/architecture.md.
 
 `{task: {"observations": tokenizer.tokenize(task, raw), "actions", "returns_to_go", "timesteps",
-"attention_mask"}}`; the task ids of a mixed batch are its keys. A class rather than a function so
+"attention_mask"}}`, plus `"labels"` where the sampler gives them (counterfactual windows); the task ids of a mixed batch are its keys. A class rather than a function so
 a DataLoader can pickle it, tokenizer included, into its worker processes.
 """
 from __future__ import annotations
@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from generalist.model_inputs import LABELS
 from generalist.tokenization import UnifiedTokenizer, trim_unused_words
 
 
@@ -33,6 +34,8 @@ class WindowCollator:
                 "timesteps": torch.from_numpy(np.asarray(w["timesteps"], np.int64)),
                 "attention_mask": torch.from_numpy(np.asarray(w["attention_mask"], bool)),
             }
+            if LABELS in w:
+                batch[task][LABELS] = torch.from_numpy(np.asarray(w[LABELS], np.int64))
         return batch
 
 

@@ -7,6 +7,7 @@ and JAT did. Qualities per domain:
 |--------|-----------------|--------|
 | babyai | `expert`        | minigrid's `BabyAIBot` demonstrations |
 | babyai | `contrast`      | every layout twice: the bot for the level's mission and for one naming other objects of the room (`generalist.data.contrast`) |
+| babyai | `counterfactual` | the bot's episodes, every step also labelled with the bot's action there for another mission of the layout (`generalist.data.counterfactual`) |
 | babyai | `handover`      | a trained model plays, the bot takes over: DAgger-style recovery data (`generalist.data.handover`) |
 | mujoco | `medium`        | SAC behaviour policy stopped at about a third of the expert return (D4RL), rolled out |
 | mujoco | `medium-replay` | that SAC run's replay buffer up to the stopping point (D4RL) |
@@ -45,6 +46,7 @@ import torch
 from generalist import checks
 from generalist.data.behaviour import train_ppo, train_sac
 from generalist.data.contrast import ContrastCounts, contrast_episodes
+from generalist.data.counterfactual import CounterfactualCounts, counterfactual_episodes
 from generalist.data.handover import DEFAULT_MODEL_STEPS, HandoverCounts, handover_episodes
 from generalist.data.policies import (
     EpisodeRecorder,
@@ -62,7 +64,7 @@ from generalist.tasks import TaskSpec, get_task
 logger = logging.getLogger(__name__)
 
 QUALITIES: dict[str, tuple[str, ...]] = {
-    "babyai": ("expert", "contrast", "handover", "random"),
+    "babyai": ("expert", "contrast", "counterfactual", "handover", "random"),
     "mujoco": ("medium", "medium-replay", "expert", "random"),
     "atari": ("expert", "mixed", "random"),
 }
@@ -85,6 +87,7 @@ SIZES: dict[tuple[str, str], Size] = {
     ("babyai", "random"): Size("episodes", 1_000, 100_000, "as babyai expert"),
     ("babyai", "handover"): Size("episodes", 1_000, 100_000, "as babyai expert"),
     ("babyai", "contrast"): Size("episodes", 1_000, 100_000, "as babyai expert (rows: two per layout)"),
+    ("babyai", "counterfactual"): Size("episodes", 1_000, 100_000, "as babyai expert"),
     ("mujoco", "random"): Size("steps", 10_000, 1_000_000, "D4RL random (1M transitions)"),
     ("mujoco", "medium"): Size("steps", 20_000, 1_000_000, "D4RL medium (1M transitions)"),
     ("mujoco", "expert"): Size("steps", 20_000, 1_000_000, "D4RL expert (1M transitions)"),
@@ -269,6 +272,8 @@ def collect(task: str | TaskSpec, quality: str, *, episodes: int | None = None, 
         return _collect_handover(task, model, episodes, steps, seed, handover_steps, command, full)
     if quality == "contrast":
         return _collect_contrast(task, episodes, steps, seed, command, full, workers, max_episode_steps)
+    if quality == "counterfactual":
+        return _collect_counterfactual(task, episodes, steps, seed, command, full, workers, max_episode_steps)
     policy, source = _policy_for(task, quality, seed, budget, epsilon, retrain, sac)
     size = SIZES[(task.domain, quality)]
     if episodes is None and steps is None:
@@ -321,12 +326,30 @@ def _collect_contrast(task: TaskSpec, episodes: int | None, steps: int | None, s
     return _save_rows(task, "contrast", rows, source, seed, command, episodes, size)
 
 
+def _collect_counterfactual(task: TaskSpec, episodes: int | None, steps: int | None, seed: int, command: str,
+                            full: bool, workers: int, max_episode_steps: int | None) -> Path:
+    """The `counterfactual` dataset (generalist.data.counterfactual); one process over the card's
+    time limit."""
+    if steps is not None or workers != 1 or max_episode_steps is not None:
+        raise InvalidValueError(f"{task.name}: counterfactual data is sized in episodes and collected in one process "
+                                f"over the card's time limit; steps=, workers= and max_episode_steps= do not apply")
+    size = SIZES[(task.domain, "counterfactual")]
+    episodes = episodes or (size.full if full else size.default)
+    counts = CounterfactualCounts()
+    rows = list(counterfactual_episodes(task, episodes, seed, counts))  # small: BabyAI rows
+    source = {"kind": "counterfactual", "description": "minigrid.utils.baby_ai_bot.BabyAIBot for the level's mission; "
+              "at every step a copy of it plans once for another mission of the layout drawn at the reset "
+              "(generalist.data.counterfactual)", **counts.card()}
+    return _save_rows(task, "counterfactual", rows, source, seed, command, episodes, size, counterfactual=True)
+
+
 def _save_rows(task: TaskSpec, quality: str, rows: list[Episode], source: dict[str, Any], seed: int, command: str,
-               episodes: int, size: Size) -> Path:
-    """Save BabyAI rows that one process made over the card's time limit (handover, contrast)."""
+               episodes: int, size: Size, counterfactual: bool = False) -> Path:
+    """Save BabyAI rows that one process made over the card's time limit (handover, contrast,
+    counterfactual: then with its columns)."""
     return save_episodes(task, quality, rows, {
         "source": source, "seed": seed, "command": command, "workers": 1, "max_episode_steps": task.max_episode_steps,
-        "sizes": _sizes_card("episodes", episodes, size)})
+        "sizes": _sizes_card("episodes", episodes, size)}, counterfactual=counterfactual)
 
 
 def _sizes_card(unit: str, requested: int, size: Size) -> dict[str, Any]:

@@ -60,30 +60,37 @@ def _matches(desc: Any, obj: tuple[str, str]) -> bool:
     return desc.type in (None, obj[0]) and desc.color in (None, obj[1])
 
 
-def contrast_instruction(env: Any, rng: np.random.Generator) -> Any | None:
-    """A new instruction for the reset `env` (a BabyAI level) of its own kind, naming other
-    objects of its room (module docstring); None where there is none. A level whose instruction
-    is not GoTo, Pickup or PutNext (GoToSeq's sequences) is refused."""
+def other_instructions(env: Any) -> list[Any]:
+    """Every instruction of the `env` (a BabyAI level) level's own kind naming other objects of
+    its grid as it is now (module docstring; a carried object is not on the grid); empty where
+    there is none. A level whose instruction is not GoTo, Pickup or PutNext (GoToSeq's sequences)
+    is refused."""
     from minigrid.envs.babyai.core.verifier import GoToInstr, ObjDesc, PickupInstr, PutNextInstr
 
     level = env.unwrapped
     objects = sorted({(o.type, o.color) for o in level.grid.grid if o is not None and o.type in TARGET_TYPES})
     instruction = level.instrs
     if isinstance(instruction, (GoToInstr, PickupInstr)):
-        others = [o for o in objects if not _matches(instruction.desc, o)]
-        if not others:
-            return None
-        kind, color = others[rng.integers(len(others))]
-        return type(instruction)(ObjDesc(kind, color))
+        return [type(instruction)(ObjDesc(*o)) for o in objects if not _matches(instruction.desc, o)]
     if isinstance(instruction, PutNextInstr):
-        pairs = [(a, b) for a in objects for b in objects if a != b and not (
+        return [PutNextInstr(ObjDesc(*a), ObjDesc(*b)) for a in objects for b in objects if a != b and not (
             _matches(instruction.desc_move, a) and _matches(instruction.desc_fixed, b))]
-        if not pairs:
-            return None
-        move, fixed = pairs[rng.integers(len(pairs))]
-        return PutNextInstr(ObjDesc(*move), ObjDesc(*fixed))
     raise InvalidValueError(f"contrast data retargets GoTo, Pickup and PutNext instructions; this level's is "
                             f"{type(instruction).__name__} ({level.mission!r})")
+
+
+def contrast_instruction(env: Any, rng: np.random.Generator) -> Any | None:
+    """One of `other_instructions(env)`, drawn with `rng`; None where there is none."""
+    others = other_instructions(env)
+    return others[rng.integers(len(others))] if others else None
+
+
+def retarget(env: Any, instruction: Any) -> None:
+    """Give the BabyAI level `env` the new `instruction` (its verifier and mission string too)."""
+    level = env.unwrapped
+    level.instrs = instruction
+    instruction.reset_verifier(level)
+    level.mission = instruction.surface(level)
 
 
 def contrast_pair(env: Any, task: TaskSpec, reset_seed: int) -> tuple[list[Episode], str]:
@@ -99,11 +106,8 @@ def contrast_pair(env: Any, task: TaskSpec, reset_seed: int) -> tuple[list[Episo
         instruction = contrast_instruction(env, rng)
         if instruction is None:
             return [], "no other object to name"
-        level = env.unwrapped
-        level.instrs = instruction
-        instruction.reset_verifier(level)
-        level.mission = instruction.surface(level)
-        other = record_from(env, bot, task, {**observation, "mission": level.mission}, -1)
+        retarget(env, instruction)
+        other = record_from(env, bot, task, {**observation, "mission": env.unwrapped.mission}, -1)
     except (AssertionError, DisappearedBoxError) as error:  # the bot's planner gives up on such states
         return [], f"bot could not plan ({type(error).__name__})"
     return [own, other], "recorded"

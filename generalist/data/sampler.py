@@ -16,6 +16,11 @@ Decisions (the paper leaves them open; docs/data.md, "The mixed window sampler")
   mixture; `mixed=True`: each window's task is drawn independently, so a batch holds several
   sub-batches. Single-task batches trained faster per window here (the model pads every task of
   a mixed batch to the longest observation); docs/data.md has the measurement.
+- **Counterfactual windows** (a task's `counterfactual_fractions` f > 0, BabyAI `counterfactual` data):
+  each window is, with probability f, shown its episode's other mission at every step, and its
+  targets (`labels`) are the bot's actions for that mission from the window's states
+  (generalist.data.counterfactual); its action inputs stay the ones taken. Steps without such an
+  action take no loss. The other windows' labels are their actions.
 - **Determinism**: batch `i` of process `rank` is a pure function of `(seed, i * world_size +
   rank)`. Each Accelerate process gets its own stream, the processes together see exactly the
   batches one process would, resuming at step n costs nothing (`start=n`), and DataLoader
@@ -30,8 +35,17 @@ from typing import Any
 import numpy as np
 import torch
 
-from generalist.data.schema import EPISODE_OBSERVATION_COLUMNS, OBSERVATION_COLUMNS, first_steps
+from generalist.data.schema import (
+    COUNTERFACTUAL_ACTIONS,
+    COUNTERFACTUAL_MISSION,
+    EPISODE_OBSERVATION_COLUMNS,
+    NO_COUNTERFACTUAL,
+    OBSERVATION_COLUMNS,
+    first_steps,
+)
 from generalist.data.storage import EpisodeTable
+from generalist.errors import InvalidValueError
+from generalist.model_inputs import IGNORE_INDEX, LABELS
 from generalist.tasks import TaskSpec, get_task
 
 #: A task's sub-batch of raw windows: numpy arrays `[b, K, ...]` (missions: nested lists of str).
@@ -75,8 +89,19 @@ def heldout_split(num_episodes: int, fraction: float = 0.1, seed: int = 0) -> tu
 class _TaskWindows:
     """Draws windows from one task's episodes (flat memory-mapped steps, return-to-go precomputed)."""
 
-    def __init__(self, table: EpisodeTable, task: TaskSpec, episodes: np.ndarray | None = None) -> None:
+    def __init__(self, table: EpisodeTable, task: TaskSpec, episodes: np.ndarray | None = None,
+                 counterfactual_fraction: float = 0.0) -> None:
         self.task = task
+        self.counterfactual_fraction = counterfactual_fraction
+        if counterfactual_fraction > 0:
+            missing = [c for c in (COUNTERFACTUAL_MISSION, COUNTERFACTUAL_ACTIONS) if c not in table.column_names]
+            if missing:
+                raise InvalidValueError(
+                    f"{task.name}: counterfactual_fraction={counterfactual_fraction} needs the dataset's column "
+                    f"{missing[0]!r}, which {table.name!r} lacks (collect it with `generalist collect --task "
+                    f"{task.name} --quality counterfactual`)")
+            self.other_missions = table.episode_values(COUNTERFACTUAL_MISSION)
+            self.counterfactual_actions = table.steps(COUNTERFACTUAL_ACTIONS)
         self.actions = table.steps("actions")
         self.observations = {c: table.steps(c) for c in OBSERVATION_COLUMNS[task.domain]}
         self.episode_observations = {c: table.episode_values(c) for c in EPISODE_OBSERVATION_COLUMNS[task.domain]}
@@ -113,8 +138,24 @@ class _TaskWindows:
         rtg = self.returns_to_go[action_index]
         rtg[~valid] = 0.0
         timesteps = np.where(valid, t + self.first_steps[episode][:, None], 0)
-        return {"observations": observations, "actions": actions, "returns_to_go": rtg,
-                "timesteps": timesteps.astype(np.int64), "attention_mask": valid}
+        windows = {"observations": observations, "actions": actions, "returns_to_go": rtg,
+                   "timesteps": timesteps.astype(np.int64), "attention_mask": valid}
+        if self.counterfactual_fraction > 0:
+            self._swap_missions(windows, rng.random(n) < self.counterfactual_fraction, episode, action_index)
+        return windows
+
+    def _swap_missions(self, windows: Windows, swapped: np.ndarray, episode: np.ndarray,
+                       action_index: np.ndarray) -> None:
+        """The counterfactual windows (module docstring): the `swapped` rows get their episode's
+        other mission and the bot's actions for it as labels; every row gets `labels`."""
+        labels = windows["actions"].copy()
+        other = self.counterfactual_actions.take(action_index[swapped])
+        labels[swapped] = np.where(other == NO_COUNTERFACTUAL, IGNORE_INDEX, other)
+        windows[LABELS] = labels
+        missions = windows["observations"]["mission"]
+        for row in np.flatnonzero(swapped):
+            mission = self.other_missions[episode[row]]
+            missions[row] = [mission if m else "" for m in missions[row]]
 
 
 class WindowSampler:
@@ -131,16 +172,25 @@ class WindowSampler:
         seed, rank, world_size: the stream (see the module docstring).
         episodes: optional `{task: episode indices}` to sample from (e.g. the training part of
             `heldout_split`); tasks not named use every episode.
+        counterfactual_fractions: optional `{task: f}`: the probability that a window of the task is
+            a counterfactual window (module docstring), whose data must then have the counterfactual
+            columns; tasks not named have none.
     """
 
     def __init__(self, tables: Mapping[str, EpisodeTable], context_length: int, batch_size: int, *,
                  weights: Mapping[str, float] | None = None, temperature: float = 1.0, mixed: bool = False,
                  seed: int = 0, rank: int = 0, world_size: int = 1,
-                 episodes: Mapping[str, np.ndarray] | None = None) -> None:
+                 episodes: Mapping[str, np.ndarray] | None = None,
+                 counterfactual_fractions: Mapping[str, float] | None = None) -> None:
         if context_length < 1 or batch_size < 1:
             raise ValueError(f"context_length and batch_size must be positive, got {context_length}, {batch_size}")
         if not 0 <= rank < world_size:
             raise ValueError(f"rank must lie in [0, world_size={world_size}), got {rank}")
+        fractions = dict(counterfactual_fractions or {})
+        for task, f in fractions.items():
+            if task not in tables or not 0 <= f <= 1:
+                raise ValueError(f"counterfactual fraction of {task!r}: expected a task of the mixture "
+                                 f"{sorted(tables)} and a probability in [0, 1], got {f}")
         weights = dict(weights) if weights is not None else {task: 1.0 for task in tables}
         if set(weights) != set(tables):
             raise ValueError(f"weights name tasks {sorted(weights)} but datasets are given for {sorted(tables)}")
@@ -148,7 +198,9 @@ class WindowSampler:
         self.tasks = list(self.probabilities)
         self._p = np.asarray([self.probabilities[t] for t in self.tasks])
         episodes = episodes or {}
-        self._sources = {task: _TaskWindows(tables[task], get_task(task), episodes.get(task)) for task in self.tasks}
+        self._sources = {task: _TaskWindows(tables[task], get_task(task), episodes.get(task),
+                                                  fractions.get(task, 0.0))
+                         for task in self.tasks}
         self.context_length, self.batch_size, self.mixed = context_length, batch_size, mixed
         self.seed, self.rank, self.world_size = seed, rank, world_size
 

@@ -10,6 +10,11 @@ recorded from its reset, k for a handover row whose bot took over at step k, so 
 model is trained on are the ones the harness shows it. Datasets written before the column existed
 lack it, and their rows read as starting at 0 (`first_steps`).
 
+BabyAI's `counterfactual` datasets add two columns (`generalist.data.counterfactual`): the episode
+column `counterfactual_mission` (str), another mission of the layout, and the per-step
+`counterfactual_actions` (int64 [T]), the bot's action at each step's state for that mission (-1
+where the bot cannot plan for it there, e.g. its object is being carried). Other datasets lack them.
+
 | domain | observation columns (T + 1 rows)          | episode columns |
 |--------|-------------------------------------------|-----------------|
 | atari  | `frame` uint8 [84, 84]                     |                 |
@@ -53,6 +58,10 @@ TRANSITION_COLUMNS: tuple[str, ...] = ("actions", "rewards")
 EPISODE_COLUMNS: tuple[str, ...] = ("terminated", "truncated", "seed")
 #: The episode column newer datasets add (module docstring); its absence means every row starts at 0.
 FIRST_STEP = "first_step"
+#: The counterfactual columns (module docstring): an episode's other mission, its per-step actions.
+COUNTERFACTUAL_MISSION, COUNTERFACTUAL_ACTIONS = "counterfactual_mission", "counterfactual_actions"
+#: The counterfactual action of a step whose state the bot cannot plan from for the other mission.
+NO_COUNTERFACTUAL = -1
 
 #: An episode as collectors build it and `save_episodes` writes it: column name -> value.
 Episode = dict[str, Any]
@@ -80,8 +89,9 @@ def _step_feature(step_shape: tuple[int, ...], dtype: str) -> datasets.features.
     return array_type(shape=(None, *step_shape), dtype=dtype)
 
 
-def features(task: TaskSpec) -> datasets.Features:
-    """The Hugging Face features of `task`'s datasets, from its card (shapes, action space)."""
+def features(task: TaskSpec, counterfactual: bool = False) -> datasets.Features:
+    """The Hugging Face features of `task`'s datasets, from its card (shapes, action space);
+    `counterfactual` adds the counterfactual columns (BabyAI only)."""
     spec = task.raw_observation_spec()
     out: dict[str, datasets.features.FeatureType] = {}
     for name in OBSERVATION_COLUMNS[task.domain]:
@@ -96,6 +106,11 @@ def features(task: TaskSpec) -> datasets.Features:
     out["truncated"] = datasets.Value("bool")
     out["seed"] = datasets.Value("int64")
     out[FIRST_STEP] = datasets.Value("int64")
+    if counterfactual:
+        if task.domain != "babyai":
+            raise ValueError(f"{task.name}: counterfactual columns exist for babyai tasks only")
+        out[COUNTERFACTUAL_MISSION] = datasets.Value("string")
+        out[COUNTERFACTUAL_ACTIONS] = _step_feature((), "int64")
     return datasets.Features(out)
 
 
@@ -135,8 +150,11 @@ def validate(table: EpisodeTable, task: TaskSpec) -> None:
     uint8, where every value is valid, and are never read).
     """
     name = table.name
-    expected = features(task)
+    counterfactual = has_counterfactual(table)
+    expected = features(task, counterfactual)
     optional = (FIRST_STEP,) if FIRST_STEP in table.column_names else ()  # datasets older than the column lack it
+    if counterfactual:
+        optional += (COUNTERFACTUAL_MISSION, COUNTERFACTUAL_ACTIONS)  # both, once either is present
     for column in columns(task.domain) + optional:
         if column not in table.column_names:
             raise DatasetValidationError(name, None, column, f"missing column (columns present: {sorted(table.column_names)})")
@@ -156,7 +174,8 @@ def validate(table: EpisodeTable, task: TaskSpec) -> None:
     empty = np.flatnonzero(n_actions == 0)
     if empty.size:
         raise DatasetValidationError(name, int(empty[0]), "actions", "episode has no steps")
-    for column, extra in [(c, 1) for c in OBSERVATION_COLUMNS[task.domain]] + [("rewards", 0)]:
+    lengths_checked = [(c, 1) for c in OBSERVATION_COLUMNS[task.domain]] + [("rewards", 0)]
+    for column, extra in lengths_checked + ([(COUNTERFACTUAL_ACTIONS, 0)] if counterfactual else []):
         lengths = table.lengths(column)
         bad = np.flatnonzero(lengths != n_actions + extra)
         if bad.size:
@@ -168,8 +187,28 @@ def validate(table: EpisodeTable, task: TaskSpec) -> None:
         if np.issubdtype(table.steps(column).dtype, np.floating):
             _check_finite(table, column)
     _check_actions(table, task)
+    if counterfactual:
+        _check_counterfactual_actions(table, task)
     if task.domain == "babyai":
         _check_grid(table)
+
+
+def has_counterfactual(table: EpisodeTable) -> bool:
+    """Whether `table` has either counterfactual column (then validation asks for both)."""
+    return COUNTERFACTUAL_MISSION in table.column_names or COUNTERFACTUAL_ACTIONS in table.column_names
+
+
+def _check_counterfactual_actions(table: EpisodeTable, task: TaskSpec) -> None:
+    """Every counterfactual action an action of the task, or NO_COUNTERFACTUAL."""
+    steps = table.steps(COUNTERFACTUAL_ACTIONS)
+    n = task.action_space.n
+    for start, values in steps.chunks():
+        bad = (values < NO_COUNTERFACTUAL) | (values >= n)
+        if bad.any():
+            episode, t = steps.locate(start + int(np.argmax(bad)))
+            raise DatasetValidationError(table.name, episode, COUNTERFACTUAL_ACTIONS,
+                                         f"{int(values[np.argmax(bad)])} at step {t}; expected an action in "
+                                         f"[0, {n}) or {NO_COUNTERFACTUAL} (no plan for the other mission)")
 
 
 def _check_finite(table: EpisodeTable, column: str) -> None:

@@ -249,7 +249,8 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def save_episodes(task: str | TaskSpec, quality: str, episodes: Iterable[Episode], card: Mapping[str, Any]) -> Path:
+def save_episodes(task: str | TaskSpec, quality: str, episodes: Iterable[Episode], card: Mapping[str, Any],
+                  counterfactual: bool = False) -> Path:
     """Write `episodes` as the (task, quality) dataset with its data card; returns its directory.
 
     Episodes are streamed to disk (never all held in memory), the result is validated like any
@@ -264,7 +265,7 @@ def save_episodes(task: str | TaskSpec, quality: str, episodes: Iterable[Episode
     with explain_disk_full(f"dataset {dataset_name(task, quality)}", target), atomic_directory(target) as staging, \
             tempfile.TemporaryDirectory(prefix=".cache-", dir=target.parent) as cache:
         generated = datasets.Dataset.from_generator(
-            lambda: stats.watch(episodes), features=features(task), cache_dir=cache,
+            lambda: stats.watch(episodes), features=features(task, counterfactual), cache_dir=cache,
             fingerprint=uuid.uuid4().hex, writer_batch_size=_WRITER_BATCH_EPISODES)
         if not stats.returns:
             raise ValueError(f"dataset {dataset_name(task, quality)!r}: no episodes to save")

@@ -13,7 +13,7 @@ from ..errors import InvalidValueError
 from ..tasks import TaskSpec, get_task
 
 #: A diagnostic: (model, task, episodes or None for its default) -> one JSON-able row.
-Measure = Callable[[Any, str, "int | None"], dict[str, Any]]
+Measure = Callable[..., dict[str, Any]]  # (model, task, episodes, **options) -> a row
 
 
 def babyai_card(task: str, measure: str) -> TaskSpec:
@@ -73,21 +73,25 @@ def tasks_with_heads(name: str, model: Any, tasks: Sequence[str]) -> list[str]:
 
 
 def diagnostic_main(description: str, measure: Measure, argv: Sequence[str] | None, *, tasks_help: str,
-                    episodes_help: str, bot: str | None = None) -> int:
+                    episodes_help: str, bot: str | None = None, data_quality: bool = False) -> int:
     """Parse `--task` (repeatable), `--models`, `--episodes` and `--out`, then run `measure` on
     every (model, task) pair in that order. `bot`, where given, names the scripted behaviour
-    policy that `--models bot` stands for (the measure receives the string "bot")."""
+    policy that `--models bot` stands for (the measure receives the string "bot"). With
+    `data_quality`, `--quality` names the dataset the measure reads (its `quality=`)."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--task", action="append", required=True, help=tasks_help)
     parser.add_argument("--models", nargs="+", required=True, help="model directories (save_pretrained format)"
                         + (f", or bot for {bot}" if bot else ""))
     parser.add_argument("--episodes", type=int, default=None, help=episodes_help)
     parser.add_argument("--out", type=Path, default=None, help="write the rows to this JSON file")
+    if data_quality:
+        parser.add_argument("--quality", default="expert", help="the dataset quality whose held-out episodes are read")
     args = parser.parse_args(argv)
+    options = {"quality": args.quality} if data_quality else {}
     rows = []
     for name, model in named_models(list(map(Path, args.models)), bot=bot is not None):
         for task in tasks_with_heads(name, model, args.task):
-            row = {"model": name, **measure(model, task, args.episodes)}
+            row = {"model": name, **measure(model, task, args.episodes, **options)}
             rows.append(row)
             print(json.dumps(row), flush=True)
     if args.out is not None:

@@ -9,6 +9,13 @@ bot's choice. A model that decides from the view and from the actions already ta
 "copycat" shortcut: the bot's first moves give its target away) loses little. The first step of
 an episode has no history to copy, so its accuracy is reported apart.
 
+Where the level's data is `counterfactual` (generalist.data.counterfactual), the sharpest
+offline measure is added: each held-out episode is shown its other mission, and the model is
+scored against the bot's actions for that mission from the same states, teacher-forced along the
+actions taken for the episode's own. There the history points at the wrong object, so a model
+that continues its history scores the share of steps where both missions agree
+(`counterfactual_agreement`), and one that reads the mission scores up to its own-mission accuracy.
+
 The same question online: the harness's episodes (the card's seeds, its first target return,
 greedy, through the harness's own episode loop), once with each episode's mission and once with
 the mission of another of the card's episodes shown to the model, while the level still scores its
@@ -93,8 +100,11 @@ def offline_reliance(model: Any, task: str, episodes: int | None = None, quality
                      heldout_fraction: float = 0.1) -> dict[str, Any]:
     """Teacher-forced action accuracy on the first `episodes` held-out episodes (all by default)
     of the level's `quality` dataset, with their own missions and with `other_missions`:
-    `{"own_mission": {...}, "other_mission": {...}, "drop": own - other, "first_step_drop"}`."""
+    `{"own_mission": {...}, "other_mission": {...}, "drop": own - other, "first_step_drop"}`,
+    plus `"counterfactual"` and `"counterfactual_agreement"` where the data has the counterfactual
+    columns (module docstring)."""
     from ..data import heldout_split, load_episodes  # reading data pulls in `datasets`
+    from ..data.schema import COUNTERFACTUAL_ACTIONS, COUNTERFACTUAL_MISSION, NO_COUNTERFACTUAL, has_counterfactual
 
     card = babyai_card(task, _MEASURED)
     table = load_episodes(card.name, quality)
@@ -103,22 +113,32 @@ def offline_reliance(model: Any, task: str, episodes: int | None = None, quality
     own = offline_action_metrics(model, card.name, table, chosen)
     other = offline_action_metrics(model, card.name, table, chosen,
                                    shown_missions=other_missions(table.episode_values("mission"), chosen))
-    return {"quality": quality, "episodes": len(chosen), "steps": own["steps"],
-            "own_mission": own, "other_mission": other,
-            "drop": own["action_accuracy"] - other["action_accuracy"],
-            "first_step_drop": own["first_step_action_accuracy"] - other["first_step_action_accuracy"]}
+    result = {"quality": quality, "episodes": len(chosen), "steps": own["steps"],
+              "own_mission": own, "other_mission": other,
+              "drop": own["action_accuracy"] - other["action_accuracy"],
+              "first_step_drop": own["first_step_action_accuracy"] - other["first_step_action_accuracy"]}
+    if has_counterfactual(table):
+        missions = table.episode_values(COUNTERFACTUAL_MISSION)
+        result["counterfactual"] = offline_action_metrics(model, card.name, table, chosen,
+                                                          shown_missions={e: missions[e] for e in chosen},
+                                                          targets=COUNTERFACTUAL_ACTIONS)
+        labels, logged = table.steps(COUNTERFACTUAL_ACTIONS), table.steps("actions")
+        pairs = [(labels.episode(e), logged.episode(e)) for e in chosen]
+        agree = np.concatenate([(c == a)[c != NO_COUNTERFACTUAL] for c, a in pairs])
+        result["counterfactual_agreement"] = float(agree.mean())
+    return result
 
 
-def mission_reliance(model: Any, task: str, episodes: int | None = None) -> dict[str, Any]:
+def mission_reliance(model: Any, task: str, episodes: int | None = None, quality: str = "expert") -> dict[str, Any]:
     """Both measures on one level: `{"task", "offline": offline_reliance(...), "online":
-    success_with_other_missions(...)}`, each over its first `episodes` (held-out episodes,
-    card seeds)."""
+    success_with_other_missions(...)}`, each over its first `episodes` (held-out episodes of the
+    `quality` data, card seeds)."""
     card = babyai_card(task, _MEASURED)
-    return {"task": card.name, "offline": offline_reliance(model, card.name, episodes),
+    return {"task": card.name, "offline": offline_reliance(model, card.name, episodes, quality),
             "online": success_with_other_missions(model, card.name, episodes)}
 
 
 def main(argv: list[str] | None = None) -> int:
-    return diagnostic_main(__doc__.split("\n\n")[0], mission_reliance, argv,
+    return diagnostic_main(__doc__.split("\n\n")[0], mission_reliance, argv, data_quality=True,
                            tasks_help="a BabyAI level with more than one mission (repeatable)",
                            episodes_help="the first N held-out episodes and card seeds (default: all)")

@@ -16,7 +16,8 @@ from .episode_loop import DEFAULT_NUM_ENVS
 
 def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episodes: Sequence[int],
                            num_envs: int = DEFAULT_NUM_ENVS, use_cache: bool | None = None,
-                           precision: str = "fp32", shown_missions: Mapping[int, str] | None = None) -> dict[str, Any]:
+                           precision: str = "fp32", shown_missions: Mapping[int, str] | None = None,
+                           targets: str | None = None) -> dict[str, Any]:
     """Action accuracy (discrete) or mean squared error (continuous, averaged over dimensions) of
     the model's greedy action at every step of the dataset episodes `episodes`, teacher-forced
     along the logged actions and rewards, and the same over each episode's first step alone
@@ -32,8 +33,11 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
 
     `shown_missions` (BabyAI) replaces the mission the model reads in the episodes it names, all
     else logged as it was: how much the accuracy falls says how much the decisions read the
-    mission (`generalist.evaluation.mission_reliance`)."""
-    from ..data.schema import EPISODE_OBSERVATION_COLUMNS, OBSERVATION_COLUMNS  # reading data pulls in `datasets`
+    mission (`generalist.evaluation.mission_reliance`). `targets` names a per-step column of
+    `table` to score against instead of the logged actions, which still feed the model (BabyAI's
+    `counterfactual_actions`, with the other missions shown); its NO_COUNTERFACTUAL steps are not
+    scored. The copycat check then compares the target with the previous logged action."""
+    from ..data.schema import EPISODE_OBSERVATION_COLUMNS, NO_COUNTERFACTUAL, OBSERVATION_COLUMNS  # pulls in `datasets`
 
     card = get_task(task)
     columns = {c: table.steps(c) for c in OBSERVATION_COLUMNS[card.domain]}
@@ -43,6 +47,7 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
             raise InvalidValueError(f"{task}: shown_missions replaces BabyAI missions; a {card.domain} task has none")
         constant["mission"] = [shown_missions.get(e, mission) for e, mission in enumerate(constant["mission"])]
     logged, rewards = table.steps("actions"), table.steps("rewards")
+    expected_column = logged if targets is None else table.steps(targets)
     lengths = np.diff(logged.offsets)
     episode_return = {int(e): float(rewards.episode(e).sum(dtype=np.float64)) for e in episodes}
     queue = deque(episode_return)
@@ -65,15 +70,17 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
         predicted, state = rollout.act(model, card.name, observations, state, earned)
         taken = logged.take(logged.offsets[slot] + t)
         state = rollout.set_last_actions(state, taken)
+        expected = expected_column.take(logged.offsets[slot] + t)
+        counted = active if targets is None else active & (expected != NO_COUNTERFACTUAL)
         if card.action_space.kind == "discrete":
-            scores = (predicted == taken).astype(np.float64)
+            scores = (predicted == expected).astype(np.float64)
             previous = logged.take(logged.offsets[slot] + np.maximum(t - 1, 0))
-            logged_steps.append(np.stack([taken, previous], axis=-1)[active])
-            predicted_steps.append(np.asarray(predicted)[active])
+            logged_steps.append(np.stack([expected, previous], axis=-1)[counted])
+            predicted_steps.append(np.asarray(predicted)[counted])
         else:
-            scores = ((predicted - taken) ** 2).mean(axis=-1)
-        scored.append(scores[active])
-        step_index.append(t[active].copy())
+            scores = ((predicted - expected) ** 2).mean(axis=-1)
+        scored.append(scores[counted])
+        step_index.append(t[counted].copy())
         t += active
         for i in np.flatnonzero(active & (t == lengths[slot])):
             if queue:
