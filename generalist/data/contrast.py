@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,20 +40,26 @@ logger = logging.getLogger(__name__)
 LOG_EVERY = 500
 #: Object types a contrast mission may name (every one can be gone to, picked up and moved).
 TARGET_TYPES = ("ball", "box", "key")
-#: Attempted layouts per requested pair before the collection gives up.
-MAX_ATTEMPTS_PER_PAIR = 5
+#: Attempted layouts per layout asked for (a pair, an episode) before a collection gives up.
+MAX_ATTEMPTS_PER_LAYOUT = 5
 
 
 @dataclass
-class ContrastCounts:
-    """What happened to every attempted layout, for the data card."""
+class LayoutCounts:
+    """What happened to every attempted layout of a collection made layout by layout
+    (`rows_by_layout`): `kept` layouts gave rows, the others are `skipped` by reason."""
 
     attempts: int = 0
-    pairs: int = 0
+    kept: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
 
+
+@dataclass
+class ContrastCounts(LayoutCounts):
+    """The contrast collection's counts, for the data card (a kept layout is a pair)."""
+
     def card(self) -> dict[str, Any]:
-        return {"attempts": self.attempts, "pairs": self.pairs, "skipped": dict(sorted(self.skipped.items()))}
+        return {"attempts": self.attempts, "pairs": self.kept, "skipped": dict(sorted(self.skipped.items()))}
 
 
 def _matches(desc: Any, obj: tuple[str, str]) -> bool:
@@ -113,23 +119,32 @@ def contrast_pair(env: Any, task: TaskSpec, reset_seed: int) -> tuple[list[Episo
     return [own, other], "recorded"
 
 
-def contrast_episodes(task: TaskSpec, pairs: int, seed: int, counts: ContrastCounts) -> Iterator[Episode]:
-    """2 * `pairs` rows of `task` (module docstring); `counts` is filled as they are made."""
+def rows_by_layout(task: TaskSpec, kind: str, layouts: int, seed: int, counts: LayoutCounts,
+                   make: Callable[[Any, int], tuple[list[Episode], str]]) -> Iterator[Episode]:
+    """The rows of `layouts` layouts of `task` that `make(env, reset_seed)` accepts (it returns
+    the layout's rows and 'recorded', or no rows and why it skipped the layout), trying the reset
+    seeds `episode_seed(seed, 0), episode_seed(seed, 1), ...` in order; `counts` is filled as they
+    are made. `kind` names the data in messages. BabyAI only (minigrid's bot makes the rows)."""
     if task.domain != "babyai":
-        raise InvalidValueError(f"{task.name}: contrast data needs minigrid's bot; it exists for babyai tasks only")
-    if pairs < 1:
-        raise InvalidValueError(f"{task.name}: contrast data needs at least one pair, got {pairs}")
+        raise InvalidValueError(f"{task.name}: {kind} data needs minigrid's bot; it exists for babyai tasks only")
+    if layouts < 1:
+        raise InvalidValueError(f"{task.name}: {kind} data needs at least one layout, got {layouts}")
     env = make_env(task)
-    while counts.pairs < pairs:
-        if counts.attempts >= MAX_ATTEMPTS_PER_PAIR * pairs:
-            raise RuntimeError(f"{task.name}: {counts.attempts} layouts gave {counts.pairs} of {pairs} contrast "
-                               f"pairs ({dict(counts.skipped)})")
-        rows, outcome = contrast_pair(env, task, episode_seed(seed, counts.attempts))
+    while counts.kept < layouts:
+        if counts.attempts >= MAX_ATTEMPTS_PER_LAYOUT * layouts:
+            raise RuntimeError(f"{task.name}: {counts.attempts} layouts gave {counts.kept} of {layouts} {kind} "
+                               f"layouts ({dict(counts.skipped)})")
+        rows, outcome = make(env, episode_seed(seed, counts.attempts))
         counts.attempts += 1
         if not rows:
             counts.skipped[outcome] += 1
             continue
-        counts.pairs += 1
-        if counts.pairs % LOG_EVERY == 0 or counts.pairs == pairs:
-            logger.info("%s contrast: %d / %d pairs (%d layouts)", task.name, counts.pairs, pairs, counts.attempts)
+        counts.kept += 1
+        if counts.kept % LOG_EVERY == 0 or counts.kept == layouts:
+            logger.info("%s %s: %d / %d layouts (%d tried)", task.name, kind, counts.kept, layouts, counts.attempts)
         yield from rows
+
+
+def contrast_episodes(task: TaskSpec, pairs: int, seed: int, counts: ContrastCounts) -> Iterator[Episode]:
+    """2 * `pairs` rows of `task` (module docstring); `counts` is filled as they are made."""
+    return rows_by_layout(task, "contrast", pairs, seed, counts, lambda env, reset: contrast_pair(env, task, reset))

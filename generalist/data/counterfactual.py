@@ -25,27 +25,18 @@ the level's own mission, are skipped and counted on the data card.
 from __future__ import annotations
 
 import copy
-import logging
-from collections import Counter
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from generalist.data.contrast import other_instructions, retarget
-from generalist.data.policies import episode_seed, record_episode
+from generalist.data.contrast import LayoutCounts, other_instructions, retarget, rows_by_layout
+from generalist.data.policies import record_episode
 from generalist.data.schema import COUNTERFACTUAL_ACTIONS, COUNTERFACTUAL_MISSION, NO_COUNTERFACTUAL, Episode
-from generalist.envs import make_env
-from generalist.errors import InvalidValueError
 from generalist.policy import ControllerPolicy
 from generalist.tasks import TaskSpec
-
-logger = logging.getLogger(__name__)
-LOG_EVERY = 1000
-#: Attempted layouts per requested episode before the collection gives up.
-MAX_ATTEMPTS_PER_EPISODE = 5
 
 
 class NoOtherMission(Exception):
@@ -53,18 +44,15 @@ class NoOtherMission(Exception):
 
 
 @dataclass
-class CounterfactualCounts:
+class CounterfactualCounts(LayoutCounts):
     """What happened to every attempted layout, and how many steps have a label, for the data card."""
 
-    attempts: int = 0
-    recorded: int = 0
     steps: int = 0
     labelled_steps: int = 0
     differing_steps: int = 0  # labelled steps where the other mission's action is not the bot's own
-    skipped: Counter[str] = field(default_factory=Counter)
 
     def card(self) -> dict[str, Any]:
-        return {"attempts": self.attempts, "recorded": self.recorded, "steps": self.steps,
+        return {"attempts": self.attempts, "recorded": self.kept, "steps": self.steps,
                 "labelled_steps": self.labelled_steps, "differing_steps": self.differing_steps,
                 "skipped": dict(sorted(self.skipped.items()))}
 
@@ -105,11 +93,19 @@ class CounterfactualBotController:
             return NO_COUNTERFACTUAL
 
 
-def counterfactual_episode(env: gym.Env, task: TaskSpec, reset_seed: int, counts: CounterfactualCounts) -> Episode:
-    """The bot's episode of the layout `reset_seed` with its counterfactual columns; raises
-    NoOtherMission, or the bot's planner errors, for a layout to skip."""
+def counterfactual_episode(env: gym.Env, task: TaskSpec, reset_seed: int,
+                           counts: CounterfactualCounts) -> tuple[list[Episode], str]:
+    """The bot's episode of the layout `reset_seed` with its counterfactual columns and
+    'recorded', or no rows and why the layout was skipped."""
+    from minigrid.utils.baby_ai_bot import DisappearedBoxError
+
     controller = CounterfactualBotController()
-    episode = record_episode(env, ControllerPolicy([env], [controller]), task, reset_seed)
+    try:
+        episode = record_episode(env, ControllerPolicy([env], [controller]), task, reset_seed)
+    except NoOtherMission:
+        return [], "no other object to name"
+    except (AssertionError, DisappearedBoxError) as error:  # the bot's planner gives up on such states
+        return [], f"bot could not plan ({type(error).__name__})"
     labels = np.asarray(controller.counterfactual_actions, np.int64)
     episode[COUNTERFACTUAL_MISSION] = controller.other_mission
     episode[COUNTERFACTUAL_ACTIONS] = labels
@@ -117,35 +113,11 @@ def counterfactual_episode(env: gym.Env, task: TaskSpec, reset_seed: int, counts
     counts.steps += len(labels)
     counts.labelled_steps += int(labelled.sum())
     counts.differing_steps += int((labelled & (labels != episode["actions"])).sum())
-    return episode
+    return [episode], "recorded"
 
 
 def counterfactual_episodes(task: TaskSpec, episodes: int, seed: int, counts: CounterfactualCounts) -> Iterator[Episode]:
     """`episodes` rows of `task` with counterfactual columns (module docstring); `counts` is
     filled as they are made."""
-    from minigrid.utils.baby_ai_bot import DisappearedBoxError
-
-    if task.domain != "babyai":
-        raise InvalidValueError(f"{task.name}: counterfactual data needs minigrid's bot; it exists for babyai tasks only")
-    if episodes < 1:
-        raise InvalidValueError(f"{task.name}: counterfactual data needs at least one episode, got {episodes}")
-    env = make_env(task)
-    while counts.recorded < episodes:
-        if counts.attempts >= MAX_ATTEMPTS_PER_EPISODE * episodes:
-            raise RuntimeError(f"{task.name}: {counts.attempts} layouts gave {counts.recorded} of {episodes} "
-                               f"counterfactual episodes ({dict(counts.skipped)})")
-        reset_seed = episode_seed(seed, counts.attempts)
-        counts.attempts += 1
-        try:
-            episode = counterfactual_episode(env, task, reset_seed, counts)
-        except NoOtherMission:
-            counts.skipped["no other object to name"] += 1
-            continue
-        except (AssertionError, DisappearedBoxError) as error:  # the bot's planner gives up on such states
-            counts.skipped[f"bot could not plan ({type(error).__name__})"] += 1
-            continue
-        counts.recorded += 1
-        if counts.recorded % LOG_EVERY == 0 or counts.recorded == episodes:
-            logger.info("%s counterfactual: %d / %d episodes (%d layouts)", task.name, counts.recorded, episodes,
-                        counts.attempts)
-        yield episode
+    return rows_by_layout(task, "counterfactual", episodes, seed, counts,
+                          lambda env, reset: counterfactual_episode(env, task, reset, counts))
