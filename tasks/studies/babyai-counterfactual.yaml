@@ -8,7 +8,7 @@ description: >
   DAgger oracle), and half the training windows (`counterfactual_fractions`) show that mission and
   are trained on those actions, so the history points at the wrong object and only the mission
   tells the right step. Beside it: the control without such windows, `dt`, no return-to-go, three
-  times the steps, one token per view cell, and every window counterfactual. Everything else is
+  times the steps, one token per view cell, every window counterfactual, and FiLM. Everything else is
   the film probe's plain `pdit-goto-local` (the same episodes but one layout): `small`, channel
   planes, K = 8, batch 64, lr 1e-3, 3000 steps, 10% held out; success over the harness's 100
   episodes (the cards' seeds, target return 1, greedy, last checkpoint).
@@ -37,3 +37,6 @@ runs:
   pdit-counterfactual-cell-goto-local: {overrides: ["mixture={babyai/goto-local: 1.0}", datasets.babyai=counterfactual, "counterfactual_fractions={babyai/goto-local: 0.5}", tokenizer.grid_mode=cell], seeds: [0]}
   # every window counterfactual: the history never agrees with the mission shown
   pdit-counterfactual-all-goto-local: {overrides: ["mixture={babyai/goto-local: 1.0}", datasets.babyai=counterfactual, "counterfactual_fractions={babyai/goto-local: 1.0}"], seeds: [0]}
+  # the mission's own path to the view (FiLM, beyond the paper): in the film probe it reached the
+  # view and the decision did not use it; here half the windows need it
+  pdit-film-counterfactual-goto-local: {overrides: ["mixture={babyai/goto-local: 1.0}", datasets.babyai=counterfactual, "counterfactual_fractions={babyai/goto-local: 0.5}", model.mission_film=true], seeds: [0]}
