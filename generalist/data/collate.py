@@ -1,8 +1,9 @@
 """Collation: the sampler's raw numpy windows -> the model batch of docs/architecture.md.
 
 `{task: {"observations": tokenizer.tokenize(task, raw), "actions", "returns_to_go", "timesteps",
-"attention_mask"}}`, plus `"labels"` where the sampler gives them (counterfactual windows); the task ids of a mixed batch are its keys. A class rather than a function so
-a DataLoader can pickle it, tokenizer included, into its worker processes.
+"attention_mask"}}`, plus `"labels"` where the sampler gives them (counterfactual windows); the
+task ids of a mixed batch are its keys. A class rather than a function so a DataLoader can pickle
+it, tokenizer included, into its worker processes.
 """
 from __future__ import annotations
 

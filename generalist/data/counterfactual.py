@@ -10,7 +10,7 @@ ordinary bot episode (for the level's mission) also records, for one other missi
 layout drawn at reset, the action the bot chooses *from that step's state and history* when told
 that mission instead: the bot's oracle use in BabyAI's DAgger baselines. A sampler window whose
 mission is swapped for the other one and whose labels are these actions (`WindowSampler`'s
-`counterfactual_fraction`) has a history that points at the wrong object, so only the mission
+`counterfactual_fractions`) has a history that points at the wrong object, so only the mission
 tells the right action.
 
 How: before the bot acts, the level and the bot (its map of seen cells and its plan) are copied;
