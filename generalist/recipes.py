@@ -285,7 +285,8 @@ def _value(recipe: dict[str, Any], dotted: str) -> Any:
 def validate_recipe(recipe: dict[str, Any]) -> None:
     """Refuse a recipe with a value of the wrong type or range, a model section that is not PDiTConfig
     fields, an unknown task or mixture, or a `datasets` / `loss_weights` / `counterfactual_fractions`
-    key naming a task outside the mixture. Cheap (no data is read), so `train` runs it again on any recipe it is handed."""
+    key naming a task outside the mixture. Cheap (no data is read), so `train` runs it again on any
+    recipe it is handed."""
     for dotted, check in RULES.items():
         checks.require(_value(recipe, dotted), check, f"recipe key {dotted!r}")
     model = recipe["model"]

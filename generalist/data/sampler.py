@@ -198,8 +198,7 @@ class WindowSampler:
         self.tasks = list(self.probabilities)
         self._p = np.asarray([self.probabilities[t] for t in self.tasks])
         episodes = episodes or {}
-        self._sources = {task: _TaskWindows(tables[task], get_task(task), episodes.get(task),
-                                                  fractions.get(task, 0.0))
+        self._sources = {task: _TaskWindows(tables[task], get_task(task), episodes.get(task), fractions.get(task, 0.0))
                          for task in self.tasks}
         self.context_length, self.batch_size, self.mixed = context_length, batch_size, mixed
         self.seed, self.rank, self.world_size = seed, rank, world_size

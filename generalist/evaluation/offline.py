@@ -47,7 +47,7 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
             raise InvalidValueError(f"{task}: shown_missions replaces BabyAI missions; a {card.domain} task has none")
         constant["mission"] = [shown_missions.get(e, mission) for e, mission in enumerate(constant["mission"])]
     logged, rewards = table.steps("actions"), table.steps("rewards")
-    expected_column = logged if targets is None else table.steps(targets)
+    target_column = None if targets is None else table.steps(targets)
     lengths = np.diff(logged.offsets)
     episode_return = {int(e): float(rewards.episode(e).sum(dtype=np.float64)) for e in episodes}
     queue = deque(episode_return)
@@ -70,8 +70,11 @@ def offline_action_metrics(model: PDiTForMultiTask, task: str, table: Any, episo
         predicted, state = rollout.act(model, card.name, observations, state, earned)
         taken = logged.take(logged.offsets[slot] + t)
         state = rollout.set_last_actions(state, taken)
-        expected = expected_column.take(logged.offsets[slot] + t)
-        counted = active if targets is None else active & (expected != NO_COUNTERFACTUAL)
+        if target_column is None:
+            expected, counted = taken, active
+        else:
+            expected = target_column.take(logged.offsets[slot] + t)
+            counted = active & (expected != NO_COUNTERFACTUAL)
         if card.action_space.kind == "discrete":
             scores = (predicted == expected).astype(np.float64)
             previous = logged.take(logged.offsets[slot] + np.maximum(t - 1, 0))
