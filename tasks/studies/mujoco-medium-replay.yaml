@@ -3,12 +3,13 @@ description: >
   Goal 3's `medium-replay` half, asked again where `mujoco-pdit-dt`'s three to five seeds a body
   left it: `pdit`'s mean ahead of `dt`'s on every body, within the seeds' spread. The same rows
   (the generalist recipe cut to one body, the whole state as one token, 1,000 steps), each body's
-  buffer collected again by one uninterrupted SAC run (docs/data.md), ten seeds a variant
-  (twenty on Hopper and Walker2d, whose first ten left them undecided; a 3,000-step Hopper
-  pair of five seeds asks whether more steps narrow Hopper's spread) and 100 episodes a seed, so that `generalist compare --threshold 1` can decide. Precision `auto`:
-  the committed results trained in bf16 on the AVX-512 bf16 EPYC (HalfCheetah's seeds 0 and 1
-  also in fp32 on the AVX2 EPYC, under results/mujoco-medium-replay/fp32-avx2/). The harness:
-  the card's seeds, first target, greedy, last checkpoint.
+  buffer collected again by one uninterrupted SAC run (docs/data.md), ten seeds a variant (twenty
+  on Hopper and Walker2d, whose first ten left them undecided; a 3,000-step Hopper pair of five
+  seeds asks whether more steps narrow Hopper's spread) and 100 episodes a seed, so that
+  `generalist compare --threshold 1` can decide. Precision `auto`: the committed results trained
+  in bf16 on the AVX-512 bf16 EPYC (HalfCheetah's seeds 0 and 1 also in fp32 on the AVX2 EPYC,
+  under results/mujoco-medium-replay/fp32-avx2/). The harness: the card's seeds, first target,
+  greedy, last checkpoint.
 recipe: generalist
 overrides: [tokenizer.entries_per_patch=17, training.steps=1000]
 data:
