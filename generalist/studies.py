@@ -419,7 +419,7 @@ def run_one(study: Study, run: RunSpec, seed: int, runs_dir: str | Path, results
         started = time.perf_counter()
         summary["evaluation"] = _evaluate(study, model_dir, out / "evaluation", run_id(run, seed))
         # what the harness cost, so the next study can be sized (training's cost is above)
-        summary["evaluation"]["wall_seconds"] = round(time.perf_counter() - started, 1)
+        summary["evaluation"]["wall_seconds"] = round(time.perf_counter() - started, 3)
     path = result_path(results_dir, study, run, seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(summary, indent=1) + "\n")

@@ -447,7 +447,8 @@ class TrainingClock:
         return cls(float(state["train_seconds"]), int(state["pieces"]) + 1)
 
     def state(self) -> dict[str, Any]:
-        seconds = None if self.seconds_before is None else round(self.seconds_before + time.perf_counter() - self.began, 1)
+        # milliseconds: a short piece (a test's few steps on a fast CPU) must not round to zero
+        seconds = None if self.seconds_before is None else round(self.seconds_before + time.perf_counter() - self.began, 3)
         return {"train_seconds": seconds, "pieces": self.piece}
 
 
