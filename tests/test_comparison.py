@@ -123,3 +123,60 @@ def test_evaluations_of_one_checkpoint_pool_into_one_run(tmp_path) -> None:
     assert pooled["model"] == alone["model"] and pooled["ratio"] is not None and pooled["ratio_ci"] == alone["ratio_ci"]
     with pytest.raises(InvalidValueError, match=r"mujoco/hopper: .* evaluated one checkpoint .* overlapping card seeds \(0-2 and 0-5\)"):
         compare([first, whole], [reference])
+
+
+def test_a_paired_ratio_cancels_the_spread_the_seed_sets_for_both() -> None:
+    """Five seeds whose level runs from 20 to 60 for both recipes, the candidate 10% above the
+    reference on each: drawn independently the seeds' spread swamps the gap; drawn once for both
+    the interval lies above 1. Constant scores still give the exact ratio, and unequal run counts
+    cannot be paired."""
+    rng = np.random.default_rng(0)
+    levels = [20.0, 30.0, 40.0, 50.0, 60.0]
+    reference = [rng.normal(level, 2, 100) for level in levels]
+    candidate = [rng.normal(1.1 * level, 2, 100) for level in levels]
+    ratio, low, high = ratio_interval(candidate, reference)
+    paired_ratio, paired_low, paired_high = ratio_interval(candidate, reference, paired=True)
+    assert paired_ratio == pytest.approx(ratio) == pytest.approx(1.1, abs=0.02)
+    assert low < 1 < high
+    assert 1 < paired_low < paired_ratio < paired_high and paired_high - paired_low < (high - low) / 4
+    assert ratio_interval([np.full(5, 45.0)] * 2, [np.full(7, 50.0)] * 2, paired=True) == pytest.approx((0.9, 0.9, 0.9))
+    with pytest.raises(ValueError, match="one candidate run per reference run, got 2 and 3"):
+        ratio_interval(candidate[:2], reference[:3], paired=True)
+
+
+def _study_result(path, seed: int | None, returns: list[float]) -> str:
+    """A study result file of a Hopper run: the fields `generalist compare` reads."""
+    result = {"run": path.stem, "recipe": {"datasets": {"default": "expert", "mujoco": "medium"}},
+              "data": {"mujoco/hopper/medium": {"return_mean": 1400.0}},
+              "evaluation": {"tasks": {"mujoco/hopper": {"target": 3600.0, "returns": returns}}}}
+    if seed is not None:
+        result["seed"] = seed
+    path.write_text(json.dumps(result))
+    return str(path)
+
+
+def test_compare_pairs_study_results_by_training_seed(tmp_path, evaluations: dict[str, str]) -> None:
+    """Passed in any order, the runs pair by their recorded seed: the model is 100 points of return
+    above the reference on each seed while the seeds sit 1,000 apart, so only the paired interval
+    decides; a seed on one side only, two runs of one seed, or a source without a seed are refused."""
+    levels = {0: 500.0, 1: 1500.0, 2: 1000.0, 3: 2000.0}
+    model = [_study_result(tmp_path / f"pdit-seed{s}.json", s, [v + 100, v + 120, v + 80]) for s, v in levels.items()]
+    reference = [_study_result(tmp_path / f"dt-seed{s}.json", s, [v, v + 10, v - 10]) for s, v in reversed(levels.items())]
+    paired = compare(model, reference, threshold=1, paired=True)
+    row = paired["tasks"]["mujoco/hopper"]
+    assert paired["paired"] and row["paired"] == {"seeds": [0, 1, 2, 3], "model_ahead": 4}
+    assert row["verdict"] == "at least" and row["ratio_ci"][0] > 1
+    unpaired = compare(model, reference, threshold=1)["tasks"]["mujoco/hopper"]
+    assert unpaired["verdict"] == "undecided" and "paired" not in unpaired
+    assert unpaired["ratio"] == pytest.approx(row["ratio"])
+    assert "paired by training seed" in markdown_table(paired) and "(model ahead on 4 of 4 seeds)" in markdown_table(paired)
+    with pytest.raises(InvalidValueError, match=r"mujoco/hopper: .*the model has \[3\] that the reference lacks"):
+        compare(model, reference[1:], paired=True)  # reference[0] is seed 3
+    again = _study_result(tmp_path / "pdit-again-seed0.json", 0, [600.0])
+    with pytest.raises(InvalidValueError, match="the model has two runs of training seed 0"):
+        compare([*model, again], reference, paired=True)
+    unseeded = _study_result(tmp_path / "old.json", None, [600.0])
+    with pytest.raises(InvalidValueError, match="old.json records no training seed"):
+        compare(model, [unseeded], paired=True)
+    with pytest.raises(InvalidValueError, match="records no training seed; a paired comparison needs study results"):
+        compare([evaluations["a"]], [evaluations["b"]], paired=True)

@@ -24,6 +24,11 @@ seeds: their episodes are pooled, so the cards' first 100 seeds and the next 100
 would add a spread between "seeds" that is only episode noise, and the same episodes passed twice
 would count twice; evaluations of one checkpoint whose episodes overlap are refused.
 
+`--paired` is for two recipes trained on the same seeds (study results, which record the seed):
+where the seed sets much of both scores (it sets the data order), drawing the seeds
+independently for the two sides puts that shared spread into the ratio's interval; drawing each
+seed for both at once cancels it. Both sides must hold the same seeds, one run each.
+
     generalist compare --model evaluation/generalist \
       --reference results/generalist/pdit-goto-redball-3000-steps-seed*.json results/generalist/pdit-entries17-hopper-3000-steps-seed*.json
 """
@@ -53,12 +58,14 @@ DEFAULT_THRESHOLD = 0.9
 class TaskEvaluation:
     """One checkpoint's evaluation of one task: the headline target, the per-episode normalised
     scores under it, the settings that decide what an episode is, and (for harness output) the
-    checkpoint's weights digest and the first card seed played (`seed_offset`)."""
+    checkpoint's weights digest and the first card seed played (`seed_offset`); for a study
+    result, the run's training seed (what `--paired` pairs by)."""
     target: float | None
     scores: np.ndarray
     settings: dict[str, Any]
     weights: str | None = None
     seed_offset: int = 0
+    training_seed: int | None = None
 
     @property
     def card_seeds(self) -> range:
@@ -87,7 +94,8 @@ def _from_study_result(path: Path) -> dict[str, TaskEvaluation]:
     from ..studies import episode_scores
 
     defaults = Settings().to_dict()
-    return {task: TaskEvaluation(t["target"], episode_scores(result, task)[0], {k: defaults[k] for k in EPISODE_SETTINGS})
+    return {task: TaskEvaluation(t["target"], episode_scores(result, task)[0], {k: defaults[k] for k in EPISODE_SETTINGS},
+                                 training_seed=result.get("seed"))
             for task, t in tasks.items()}
 
 
@@ -135,6 +143,36 @@ def _runs(task: str, evaluations: Mapping[str, TaskEvaluation]) -> list[np.ndarr
     return runs
 
 
+def _paired_runs(task: str, side: str, evaluations: Mapping[str, TaskEvaluation]) -> dict[int, np.ndarray]:
+    """{training seed: run} of one side of a paired comparison: every source a study result with
+    its seed recorded, one source per seed."""
+    runs: dict[int, tuple[str, np.ndarray]] = {}
+    for source, evaluation in evaluations.items():
+        seed = evaluation.training_seed
+        if seed is None:
+            raise InvalidValueError(f"{task}: {source} records no training seed; a paired comparison needs study "
+                                    "results (results/<study>/<run>-seed<N>.json), which record it")
+        if seed in runs:
+            raise InvalidValueError(f"{task}: the {side} has two runs of training seed {seed} ({runs[seed][0]} and "
+                                    f"{source}); expected one run per seed on each side")
+        runs[seed] = (source, evaluation.scores)
+    return {seed: scores for seed, (_, scores) in runs.items()}
+
+
+def _paired(task: str, mine: Mapping[str, TaskEvaluation],
+            against: Mapping[str, TaskEvaluation]) -> tuple[list[int], list[np.ndarray], list[np.ndarray]]:
+    """The seeds both sides trained on and each side's runs in that order; seeds on one side only
+    are refused, not dropped (the pairing would silently choose the runs)."""
+    model, reference = _paired_runs(task, "model", mine), _paired_runs(task, "reference", against)
+    if set(model) != set(reference):
+        raise InvalidValueError(
+            f"{task}: a paired comparison needs the same training seeds on both sides; the model has "
+            f"{sorted(set(model) - set(reference)) or 'none'} that the reference lacks and the reference "
+            f"{sorted(set(reference) - set(model)) or 'none'} that the model lacks")
+    seeds = sorted(model)
+    return seeds, [model[s] for s in seeds], [reference[s] for s in seeds]
+
+
 def _verdict(low: float, high: float, threshold: float) -> str:
     if low >= threshold:
         return "at least"
@@ -144,12 +182,15 @@ def _verdict(low: float, high: float, threshold: float) -> str:
 
 
 def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str | Path], tasks: Sequence[str] | None = None,
-            threshold: float = DEFAULT_THRESHOLD) -> dict[str, Any]:
+            threshold: float = DEFAULT_THRESHOLD, paired: bool = False) -> dict[str, Any]:
     """Per task: the model's and the reference's mean normalised score with 95% intervals, their
     ratio with its interval (where the reference is above random) and the verdict at `threshold`.
 
     Every model source must hold the task; a task's reference is every reference source that holds
-    it (single-task references are one run per task: pass them all at once)."""
+    it (single-task references are one run per task: pass them all at once). `paired`: both sides
+    are study results of the same training seeds, and the ratio's bootstrap draws each seed for
+    both at once (`statistics.ratio_interval`); each row then also counts the seeds on which the
+    model's mean is the higher."""
     models = {str(d): load_evaluations(d) for d in model_sources}
     references = {str(d): load_evaluations(d) for d in reference_sources}
     def referenced(task: str) -> dict[str, TaskEvaluation]:
@@ -168,19 +209,24 @@ def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str
     for task in chosen:
         mine, against = {d: found[task] for d, found in models.items()}, referenced(task)
         _check_comparable(task, {**mine, **against})
-        model, reference = _runs(task, mine), _runs(task, against)
+        if paired:
+            seeds, model, reference = _paired(task, mine, against)
+        else:
+            model, reference = _runs(task, mine), _runs(task, against)
         row: dict[str, Any] = {"target": first[task].target, "reference_sources": list(against)}
         for side, runs in (("model", model), ("reference", reference)):
             mean, low, high = recipe_interval(runs)
             row[side] = {"mean": mean, "ci": [low, high], "runs": len(runs), "episodes": [int(r.size) for r in runs],
                          "run_means": [float(r.mean()) for r in runs]}
         if row["reference"]["ci"][0] > 0:
-            ratio, low, high = ratio_interval(model, reference)
+            ratio, low, high = ratio_interval(model, reference, paired=paired)
             row.update(ratio=ratio, ratio_ci=[low, high], verdict=_verdict(low, high, threshold))
         else:
             row.update(ratio=None, ratio_ci=None, verdict="reference at random level")
+        if paired:
+            row["paired"] = {"seeds": seeds, "model_ahead": int(sum(m.mean() > r.mean() for m, r in zip(model, reference)))}
         rows[task] = row
-    return {"threshold": threshold, "model": list(models), "reference": list(references), "tasks": rows}
+    return {"threshold": threshold, "paired": paired, "model": list(models), "reference": list(references), "tasks": rows}
 
 
 def _cell(side: Mapping[str, Any]) -> str:
@@ -193,15 +239,18 @@ def _cell(side: Mapping[str, Any]) -> str:
 
 def markdown_table(comparison: Mapping[str, Any]) -> str:
     """The comparison as a Markdown table, one row per task."""
-    threshold = comparison["threshold"]
-    lines = [f"Normalised score, mean [95% CI], and model / reference [95% CI: hierarchical bootstrap over seeds "
+    threshold, paired = comparison["threshold"], comparison.get("paired", False)
+    seeds = "seeds drawn once for both sides (paired by training seed)" if paired else "seeds"
+    lines = [f"Normalised score, mean [95% CI], and model / reference [95% CI: hierarchical bootstrap over {seeds} "
              f"and episodes]; verdict against {threshold:g}:", "",
              "| task | target | model | reference | model / reference | verdict |", "|---|---|---|---|---|---|"]
     for task, row in comparison["tasks"].items():
         ratio = "" if row["ratio"] is None else f"{row['ratio']:.2f} [{row['ratio_ci'][0]:.2f}, {row['ratio_ci'][1]:.2f}]"
         target = "" if row["target"] is None else f"{row['target']:g}"  # a random policy has no target
-        lines.append(f"| {task} | {target} | {_cell(row['model'])} | {_cell(row['reference'])} | {ratio} "
-                     f"| {row['verdict']} |")
+        verdict = row["verdict"]
+        if "paired" in row:
+            verdict += f" (model ahead on {row['paired']['model_ahead']} of {len(row['paired']['seeds'])} seeds)"
+        lines.append(f"| {task} | {target} | {_cell(row['model'])} | {_cell(row['reference'])} | {ratio} | {verdict} |")
     return "\n".join(lines) + "\n"
 
 
@@ -214,6 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--task", "--tasks", dest="tasks", nargs="+", help="default: every task finished in all of them")
     parser.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD,
                         help="the fraction of the reference to decide on (default: %(default)s)")
+    parser.add_argument("--paired", action="store_true",
+                        help="pair the model's and the reference's runs by training seed (study results of the same "
+                             "seeds): the bootstrap draws each seed for both sides at once, so a score the seed sets for "
+                             "both leaves the ratio's interval")
     parser.add_argument("--out", help="also write the comparison as JSON here")
     return parser
 
@@ -224,7 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not args.threshold > 0:
         parser.error(f"argument --threshold: must be a fraction above 0, got {args.threshold}")
-    comparison = compare(args.model, args.reference, args.tasks, args.threshold)
+    comparison = compare(args.model, args.reference, args.tasks, args.threshold, paired=args.paired)
     print(markdown_table(comparison), end="")
     if args.out:
         atomic_write_text(Path(args.out), json_text(comparison))

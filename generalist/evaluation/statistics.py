@@ -66,15 +66,20 @@ def aggregate(scores: Mapping[str, Sequence[float] | np.ndarray], samples: int =
 
 
 def recipe_means(runs: Sequence[Sequence[float] | np.ndarray], rng: np.random.Generator,
-                 samples: int = BOOTSTRAP_SAMPLES) -> np.ndarray:
+                 samples: int = BOOTSTRAP_SAMPLES, picks: np.ndarray | None = None) -> np.ndarray:
     """[samples] bootstrap replicates of a recipe's mean score from its runs' per-episode scores
     (one array per training seed): the seeds drawn with replacement, then, independently for each
     draw, that seed's episodes. The estimate is the mean of the seed means, so the interval holds
-    both the seeds' spread and the episodes' (a hierarchical bootstrap); one run is its episodes."""
+    both the seeds' spread and the episodes' (a hierarchical bootstrap); one run is its episodes.
+    `picks` ([samples, runs] run indices) fixes the seed draws instead, so that two recipes paired
+    by seed draw the same seeds (`ratio_interval(paired=True)`)."""
     arrays = [np.asarray(r, np.float64) for r in runs]
     if not arrays or any(a.size == 0 for a in arrays):
         raise ValueError("a recipe's mean needs at least one run, each with at least one episode")
-    picks = rng.integers(0, len(arrays), size=(samples, len(arrays)))
+    if picks is None:
+        picks = rng.integers(0, len(arrays), size=(samples, len(arrays)))
+    elif picks.shape != (samples, len(arrays)):
+        raise ValueError(f"picks must be [samples, runs] = [{samples}, {len(arrays)}], got {list(picks.shape)}")
     total = np.zeros(samples)
     for slot in range(len(arrays)):
         means = np.stack([a[rng.integers(0, a.size, size=(samples, a.size))].mean(axis=1) for a in arrays], axis=1)
@@ -91,15 +96,24 @@ def recipe_interval(runs: Sequence[Sequence[float] | np.ndarray], samples: int =
 
 
 def ratio_interval(candidate: Sequence[Sequence[float] | np.ndarray], reference: Sequence[Sequence[float] | np.ndarray],
-                   samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED,
-                   confidence: float = CONFIDENCE) -> tuple[float, float, float]:
+                   samples: int = BOOTSTRAP_SAMPLES, seed: int = BOOTSTRAP_SEED, confidence: float = CONFIDENCE,
+                   paired: bool = False) -> tuple[float, float, float]:
     """The ratio of two recipes' mean scores (candidate over reference: "90% of its single-task
     reference"), each the mean of its runs' means, with a percentile bootstrap interval drawing
     both recipes independently (`recipe_means`). Meaningful only for a reference clearly above
-    zero (the random policy): near zero the ratio has no finite interval."""
+    zero (the random policy): near zero the ratio has no finite interval.
+
+    `paired`: the recipes trained on the same seeds, `candidate[i]` and `reference[i]` being one
+    training seed's runs, and each replicate draws the seeds once for both (their episodes still
+    independently). Where the seed sets a large share of both scores (the same data order), that
+    share cancels in the ratio instead of widening its interval; where it does not, the interval
+    is about the unpaired one."""
+    if paired and len(candidate) != len(reference):
+        raise ValueError(f"a paired ratio needs one candidate run per reference run, got {len(candidate)} and {len(reference)}")
     rng = np.random.default_rng(seed)
     ratio = np.mean([np.mean(r) for r in candidate]) / np.mean([np.mean(r) for r in reference])
-    values = recipe_means(candidate, rng, samples) / recipe_means(reference, rng, samples)
+    picks = rng.integers(0, len(reference), size=(samples, len(reference))) if paired else None
+    values = recipe_means(candidate, rng, samples, picks) / recipe_means(reference, rng, samples, picks)
     return (float(ratio), *_percentile_interval(values, confidence))
 
 
