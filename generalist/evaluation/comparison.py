@@ -224,7 +224,8 @@ def compare(model_sources: Sequence[str | Path], reference_sources: Sequence[str
         else:
             row.update(ratio=None, ratio_ci=None, verdict="reference at random level")
         if paired:
-            row["paired"] = {"seeds": seeds, "model_ahead": int(sum(m.mean() > r.mean() for m, r in zip(model, reference)))}
+            ahead = sum(m > r for m, r in zip(row["model"]["run_means"], row["reference"]["run_means"]))
+            row["paired"] = {"seeds": seeds, "model_ahead": ahead}
         rows[task] = row
     return {"threshold": threshold, "paired": paired, "model": list(models), "reference": list(references), "tasks": rows}
 
