@@ -7,7 +7,8 @@ description: >
   question is decided on them alone:
   `generalist compare --model results/mujoco-hopper-shortcut-confirm-3000-steps/pdit-shortcut-*-seed*.json
   --reference results/mujoco-hopper-shortcut-confirm-3000-steps/dt-*-seed*.json --threshold 1`,
-  unpaired, once all sixty runs are in. The same buffer, recipe, 3,000 steps, 100 episodes a seed
+  unpaired, once all sixty runs are in (decided: 1.40 [1.10, 1.80], at least; docs/generalist.md).
+  The same buffer, recipe, 3,000 steps, 100 episodes a seed
   and precision (`auto`: bf16 on the AVX-512 bf16 EPYC) as `mujoco-medium-replay`; the harness:
   the card's seeds, first target, greedy, last checkpoint.
 recipe: generalist
