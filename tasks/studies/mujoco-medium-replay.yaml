@@ -20,7 +20,8 @@ description: >
   each (0-9; added after the shortcut's Hopper lead was confirmed, plan before their runs), ask
   whether the shortcut keeps `pdit` above `dt` on the other two bodies: each against the same
   seeds of `dt`, unpaired, threshold 1 (and against plain `pdit` on them); ten Walker2d seeds
-  are expected to leave it undecided (plain `pdit` needed forty). Precision `auto`: the
+  are expected to leave it undecided (plain `pdit` needed forty). Both undecided against `dt`
+  (HalfCheetah 1.03 [0.95, 1.11], Walker2d 1.28 [0.96, 1.98]; docs/generalist.md). Precision `auto`: the
   committed results trained in bf16 on the AVX-512 bf16 EPYC (HalfCheetah's seeds 0 and 1 also in
   fp32 on the AVX2 EPYC, under results/mujoco-medium-replay/fp32-avx2/). The harness: the card's
   seeds, first target, greedy, last checkpoint.
