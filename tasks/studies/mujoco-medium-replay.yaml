@@ -1,30 +1,30 @@
 name: mujoco-medium-replay
 description: >
   Goal 3's `medium-replay` half, asked again where `mujoco-pdit-dt`'s three to five seeds a body
-  left it: `pdit`'s mean ahead of `dt`'s on every body, within the seeds' spread. The same rows
-  (the generalist recipe cut to one body, the whole state as one token, 1,000 steps), each body's
-  buffer collected again by one uninterrupted SAC run (docs/data.md), ten seeds a variant (forty
-  on Hopper and Walker2d: twenty, then twenty more where the first twenty left them undecided) and
-  100 episodes a seed, so that `generalist compare --threshold 1` (unpaired, the criterion) can
-  decide. Two more questions on Hopper: `pdit-shortcut-hopper-medium-replay` asks whether the
-  observation shortcut (beyond the paper) lifts `pdit`, and the 3,000-step pair whether more steps
-  narrow Hopper's spread. That pair ran five seeds, then twenty-five more (thirty, not forty: what
-  one session's two cores hold at about four minutes a run), because at five its paired interval
-  (0.92 [0.80, 1.10]) was far narrower than the unpaired one; its thirty seeds are decided by
-  `generalist compare --paired --threshold 1`, a rule written before seeds 5-29 ran (level: 1.02
-  [0.79, 1.31]). `pdit-shortcut-hopper-medium-replay-3000-steps`, twelve seeds (what the session's
-  last half hour holds), asks whether the shortcut's lead over `dt` at 1,000 steps holds at 3,000,
-  against the same seeds of `dt-hopper-medium-replay-3000-steps`, unpaired, threshold 1; twelve
-  seeds are expected to leave it undecided and report the direction.
-  `pdit-shortcut-halfcheetah-medium-replay` and `pdit-shortcut-walker2d-medium-replay`, ten seeds
-  each (0-9; added after the shortcut's Hopper lead was confirmed, plan before their runs), ask
-  whether the shortcut keeps `pdit` above `dt` on the other two bodies: each against the same
-  seeds of `dt`, unpaired, threshold 1 (and against plain `pdit` on them); ten Walker2d seeds
-  are expected to leave it undecided (plain `pdit` needed forty). Both undecided against `dt`
-  (HalfCheetah 1.03 [0.95, 1.11], Walker2d 1.28 [0.96, 1.98]; docs/generalist.md). Precision `auto`: the
-  committed results trained in bf16 on the AVX-512 bf16 EPYC (HalfCheetah's seeds 0 and 1 also in
-  fp32 on the AVX2 EPYC, under results/mujoco-medium-replay/fp32-avx2/). The harness: the card's
-  seeds, first target, greedy, last checkpoint.
+  left it: `pdit`'s mean ahead of `dt`'s on every body, within the seeds' spread. The same rows (the
+  generalist recipe cut to one body, the whole state as one token, 1,000 steps), each body's buffer
+  collected again by one uninterrupted SAC run (docs/data.md), ten seeds a variant (forty on Hopper
+  and Walker2d: twenty, then twenty more where the first twenty left them undecided) and 100
+  episodes a seed, so that `generalist compare --threshold 1` (unpaired, the criterion) can decide.
+  Two more questions on Hopper: `pdit-shortcut-hopper-medium-replay` asks whether the observation
+  shortcut (beyond the paper) lifts `pdit`, and the 3,000-step pair whether more steps narrow
+  Hopper's spread. That pair ran five seeds, then twenty-five more (thirty, not forty: what one
+  session's two cores hold at about four minutes a run), because at five its paired interval (0.92
+  [0.80, 1.10]) was far narrower than the unpaired one; its thirty seeds are decided by `generalist
+  compare --paired --threshold 1`, a rule written before seeds 5-29 ran (level: 1.02 [0.79, 1.31]).
+  `pdit-shortcut-hopper-medium-replay-3000-steps`, twelve seeds (what the session's last half hour
+  holds), asks whether the shortcut's lead over `dt` at 1,000 steps holds at 3,000, against the same
+  seeds of `dt-hopper-medium-replay-3000-steps`, unpaired, threshold 1; twelve seeds are expected to
+  leave it undecided and report the direction. `pdit-shortcut-halfcheetah-medium-replay` and
+  `pdit-shortcut-walker2d-medium-replay`, ten seeds each (0-9; added after the shortcut's Hopper
+  lead was confirmed, plan before their runs), ask whether the shortcut keeps `pdit` above `dt` on
+  the other two bodies: each against the same seeds of `dt`, unpaired, threshold 1 (and against
+  plain `pdit` on them); ten Walker2d seeds are expected to leave it undecided (plain `pdit` needed
+  forty). Both undecided against `dt` (HalfCheetah 1.03 [0.95, 1.11], Walker2d 1.28 [0.96, 1.98];
+  docs/generalist.md). Precision `auto`: the committed results trained in bf16 on the AVX-512 bf16
+  EPYC (HalfCheetah's seeds 0 and 1 also in fp32 on the AVX2 EPYC, under
+  results/mujoco-medium-replay/fp32-avx2/). The harness: the card's seeds, first target, greedy,
+  last checkpoint.
 recipe: generalist
 overrides: [tokenizer.entries_per_patch=17, training.steps=1000]
 data:
