@@ -141,7 +141,8 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
                             seed=run["seed"], rank=accelerator.process_index, world_size=accelerator.num_processes,
                             episodes=training_episodes, counterfactual_fractions=recipe["counterfactual_fractions"])
     batches = iter(torch.utils.data.DataLoader(
-        WindowDataset(sampler, WindowCollator(tokenizer), start=start_step * run["grad_accum"]),
+        WindowDataset(sampler, WindowCollator(tokenizer), start=start_step * run["grad_accum"],
+                      stop=run["steps"] * run["grad_accum"]),
         batch_size=None, num_workers=run["num_workers"]))
 
     model.train()

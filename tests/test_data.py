@@ -539,11 +539,16 @@ def test_dataloader_workers_give_the_same_stream():
     table = _table([hopper_episode(T, seed=T) for T in (4, 6, 9)])
     sampler = WindowSampler({"mujoco/hopper": table}, 4, 8, seed=2)
     direct = [sampler.batch(i) for i in range(2, 6)]
-    loader = torch.utils.data.DataLoader(WindowDataset(sampler, start=2), batch_size=None, num_workers=2)
-    for expected, got in zip(direct, loader):
+    loader = torch.utils.data.DataLoader(WindowDataset(sampler, start=2, stop=6), batch_size=None, num_workers=2)
+    streamed = list(loader)  # the stream ends at `stop`, so both workers finish before the loader closes
+    assert len(streamed) == len(direct)
+    for expected, got in zip(direct, streamed):
         assert np.array_equal(expected["mujoco/hopper"]["actions"], got["mujoco/hopper"]["actions"])
-        if expected is direct[-1]:
-            break
+    endless = iter(WindowDataset(sampler, start=2))
+    assert all(np.array_equal(expected["mujoco/hopper"]["actions"], next(endless)["mujoco/hopper"]["actions"])
+               for expected in direct)
+    with pytest.raises(ValueError, match="stop=1 is before start=2"):
+        WindowDataset(sampler, start=2, stop=1)
 
 
 def test_mixture_weights_are_honoured():

@@ -216,22 +216,29 @@ class WindowSampler:
 
 
 class WindowDataset(torch.utils.data.IterableDataset):
-    """An endless stream of batches for `torch.utils.data.DataLoader(dataset, batch_size=None)`.
+    """The sampler's batches `start, start + 1, ...` (up to `stop`, exclusive, or endless without
+    it) for `torch.utils.data.DataLoader(dataset, batch_size=None)`.
 
     Batches are already whole (the sampler batches), so the DataLoader must not batch again.
     With `num_workers=n` worker w yields batches `start + w, start + w + n, ...`, which the
     DataLoader interleaves back into `start, start + 1, ...`. `collate` (e.g. a
     `generalist.data.WindowCollator`) turns raw windows into the model batch inside the workers.
+    A stream with a `stop` ends, so its workers exit on their own instead of being torn down
+    while they prefetch past the last batch a consumer takes.
     """
 
     def __init__(self, sampler: WindowSampler, collate: Callable[[dict[str, Windows]], Any] | None = None,
-                 start: int = 0) -> None:
+                 start: int = 0, stop: int | None = None) -> None:
         super().__init__()
-        self.sampler, self.collate, self.start = sampler, collate, start
+        if stop is not None and stop < start:
+            raise ValueError(f"WindowDataset: stop={stop} is before start={start}; expected stop >= start")
+        self.sampler, self.collate, self.start, self.stop = sampler, collate, start, stop
 
     def __iter__(self) -> Iterator[Any]:
         info = torch.utils.data.get_worker_info()
         worker, workers = (info.id, info.num_workers) if info is not None else (0, 1)
-        for index in itertools.count(self.start + worker, workers):
+        first = self.start + worker
+        indices = itertools.count(first, workers) if self.stop is None else range(first, self.stop, workers)
+        for index in indices:
             windows = self.sampler.batch(index)
             yield self.collate(windows) if self.collate is not None else windows
