@@ -27,7 +27,9 @@ description: >
   body's decided or confirmed row needed (HalfCheetah 0-9, Hopper and Walker2d 0-39), run seeds 0-9
   of every body first. Each body against the same seeds of `dt`, unpaired, threshold 1 (and against
   plain `pdit` and the ungated shortcut on them); it is the model goal 3 asks for only if all three
-  are `at least`. Precision `auto`: the committed results trained in bf16 on the AVX-512 bf16
+  are `at least`. It is not: `at least` on HalfCheetah (1.09 [1.02, 1.16]) and Walker2d (1.16
+  [1.00, 1.33]), undecided on Hopper (0.91 [0.70, 1.20]), level with plain `pdit` on all three.
+  Precision `auto`: the committed results trained in bf16 on the AVX-512 bf16
   EPYC (HalfCheetah's seeds 0 and 1 also in fp32 on the AVX2 EPYC, under
   results/mujoco-medium-replay/fp32-avx2/). The harness: the card's seeds, first target, greedy,
   last checkpoint.
