@@ -29,10 +29,9 @@ description: >
   plain `pdit` and the ungated shortcut on them); it is the model goal 3 asks for only if all three
   are `at least`. It is not: `at least` on HalfCheetah (1.09 [1.02, 1.16]) and Walker2d (1.16
   [1.00, 1.33]), undecided on Hopper (0.91 [0.70, 1.20]), level with plain `pdit` on all three.
-  Precision `auto`: the committed results trained in bf16 on the AVX-512 bf16
-  EPYC (HalfCheetah's seeds 0 and 1 also in fp32 on the AVX2 EPYC, under
-  results/mujoco-medium-replay/fp32-avx2/). The harness: the card's seeds, first target, greedy,
-  last checkpoint.
+  Precision `auto`: the committed results trained in bf16 on the AVX-512 bf16 EPYC (HalfCheetah's
+  seeds 0 and 1 also in fp32 on the AVX2 EPYC, under results/mujoco-medium-replay/fp32-avx2/). The
+  harness: the card's seeds, first target, greedy, last checkpoint.
 recipe: generalist
 overrides: [tokenizer.entries_per_patch=17, training.steps=1000]
 data:
