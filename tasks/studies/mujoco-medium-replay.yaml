@@ -38,8 +38,8 @@ description: >
   3,000 steps is the model goal 3 asks for only if both are `at least`; ten Walker2d seeds are
   expected to leave it undecided (the 1,000-step rows needed forty), and then seeds 10-29 of both
   of its rows run before it is read again. HalfCheetah: undecided, 0.96 [0.86, 1.07], so the
-  shortcut at 3,000 steps is not that model either; Walker2d's first ten: undecided, 0.99 [0.79,
-  1.34], and seeds 10-29 are under way (docs/generalist.md).
+  shortcut at 3,000 steps is not that model either; Walker2d: undecided at ten seeds (0.99 [0.79,
+  1.34]) and at thirty (1.00 [0.87, 1.14]; docs/generalist.md).
   Precision `auto`: the committed results trained in bf16 on the AVX-512 bf16 EPYC (HalfCheetah's
   seeds 0 and 1 also in fp32 on the AVX2 EPYC, under results/mujoco-medium-replay/fp32-avx2/). The
   harness: the card's seeds, first target, greedy, last checkpoint.
