@@ -52,6 +52,8 @@ description: >
   it is the model goal 3 asks for only if all three are `at least`. (A first try at this lever set
   `model.dropout=0.1`, which the preset already has: its twenty runs repeated `dt` and the
   shortcut seeds 0-9 to every episode's return; results/mujoco-medium-replay/rerun/.)
+  Neither is `at least`: dropout 0.2 1.04 [0.96, 1.12], weight decay 0.1 1.03 [0.95, 1.11], both
+  undecided and level with the shortcut itself seed by seed (docs/generalist.md).
   Precision `auto`: the committed results trained in bf16 on the AVX-512 bf16 EPYC (HalfCheetah's
   seeds 0 and 1 also in fp32 on the AVX2 EPYC, under results/mujoco-medium-replay/fp32-avx2/). The
   harness: the card's seeds, first target, greedy, last checkpoint.
