@@ -101,6 +101,10 @@ class TrainingSettings:
     batching: str = setting("single_task", checks.one_of(("single_task", "mixed")),
                             "`single_task` micro-batches (one task per step; measured faster per window, "
                             "docs/data.md) or `mixed` ones")
+    ema_decay: float = setting(0.0, checks.number(0.0, 1.0, high_open=True),
+                               "an exponential moving average of the weights with this decay (e.g. 0.99, about "
+                               "the last 100 steps), kept after each optimiser step and saved, evaluated and "
+                               "released in place of the last step's weights (0: off; generalist/ema.py)")
     num_workers: int = setting(0, checks.integer(0), "DataLoader worker processes")
     cpu: bool = setting(False, checks.boolean, "train on the CPU even where a GPU is found")
     threads: int | None = setting(None, checks.optional(checks.integer(1)),
@@ -360,8 +364,10 @@ def _flatten(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def recipe_changes(saved: dict[str, Any], new: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
     """`{dotted key: (saved value, new value)}` for every key whose value differs (`output_dir`,
-    the run's own location, excepted); a key only one side has shows `<absent>` on the other."""
-    old, now = _flatten(saved), _flatten(new)
+    the run's own location, excepted); a key only one side has shows `<absent>` on the other.
+    A fixed key the saved recipe lacks reads as its default: it is a setting added after the run
+    started, and every setting's default is the behaviour from before it existed."""
+    old, now = {**_flatten(DEFAULTS), **_flatten(saved)}, _flatten(new)
     changed = {key: (old.get(key, _ABSENT), now.get(key, _ABSENT)) for key in sorted(set(old) | set(now))
                if key != "output_dir" and old.get(key, _ABSENT) != now.get(key, _ABSENT)}
     if set(mixture_weights(saved)) != set(mixture_weights(new)):

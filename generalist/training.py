@@ -9,7 +9,8 @@ runs the loop; the helpers below it do one thing each. Run it as
 
 Exact resume comes from three facts: the sampler's batch i is a pure function of (seed, rank, i),
 so the data position is just the step; Accelerate's state holds the weights, optimiser, scheduler
-and every process's RNG; and checkpoints are written atomically, so the last one is whole.
+and every process's RNG (and `ema.safetensors` the weight average, with `training.ema_decay`); and
+checkpoints are written atomically, so the last one is whole.
 
 A resumed run must be the run that was started: its recipe is compared with the saved
 recipe.yaml, and any difference is refused (`ChangedRecipeError`, listing each changed key) unless
@@ -26,6 +27,7 @@ fine-tune may add the observation shortcut (`copy_initial_weights`), starting wi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import logging
@@ -52,6 +54,7 @@ from .data import (
     heldout_split,
     load_episodes,
 )
+from .ema import EMA_FILE, WeightEMA
 from .errors import ChangedRecipeError, MissingFileError
 from .factory import build_model
 from .io import atomic_directory, atomic_write_text, explain_disk_full
@@ -113,10 +116,14 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     optimizer = make_optimizer(model, opt)
     scheduler = make_scheduler(optimizer, opt, run["steps"])
     model, optimizer, scheduler = accelerator.prepare(model, optimizer, scheduler)
+    unwrapped = accelerator.unwrap_model(model)
+    ema = WeightEMA(unwrapped, run["ema_decay"]) if run["ema_decay"] else None
 
     start_step, best_score, clock = 0, -math.inf, TrainingClock(0.0, 1)
     if resume_from is not None:
         accelerator.load_state(str(resume_from / "accelerate"))
+        if ema is not None:
+            ema.load(resume_from / EMA_FILE)
         state = json.loads((resume_from / "trainer_state.json").read_text())
         start_step = state["step"]
         best_score = -math.inf if state["best_score"] is None else state["best_score"]
@@ -132,7 +139,6 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
     if accelerator.is_main_process and recipe["logging"]["tracker"]:
         accelerator.init_trackers("tensorboard", config=_flat(recipe))
 
-    unwrapped = accelerator.unwrap_model(model)
     config = unwrapped.config
     fraction = recipe["heldout_fraction"]
     training_episodes = {t: heldout_split(table.num_episodes, fraction)[0] for t, table in tables.items()} if fraction else None
@@ -165,6 +171,8 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
                 optimizer.step()
                 scheduler.step()
                 optimizer.zero_grad(set_to_none=True)
+            if ema is not None and accelerator.sync_gradients:
+                ema.update(unwrapped)
             for task, loss in output.task_losses.items():
                 task_losses.setdefault(task, []).append(loss.item())
             samples += sum(sub["attention_mask"].shape[0] for sub in batch.values())
@@ -179,20 +187,24 @@ def train(recipe: dict[str, Any], allow_recipe_change: bool = False) -> Path:
             tick, samples = time.perf_counter(), 0
         ev = recipe["evaluation"]
         evaluate_now = ev["every"] and ev["episodes"] and done % ev["every"] == 0
-        score = periodic_evaluation(accelerator, model, recipe, done) if evaluate_now else None
+        score = None
+        if evaluate_now:
+            with weights_to_release(ema, unwrapped):
+                score = periodic_evaluation(accelerator, model, recipe, done)
         if done % recipe["checkpoint"]["every"] == 0 or done == run["steps"] or score is not None:
             is_best = score is not None and score > best_score
             best_score = score if is_best else best_score
             save_checkpoint(accelerator, model, out, done, best_score, recipe["checkpoint"]["keep_last"], is_best,
-                            clock.state())
+                            clock.state(), ema)
 
     final = out / "model"
     results = None
-    if recipe["evaluation"]["episodes"]:
-        results = evaluate_for_card(accelerator, model, recipe)
-    if accelerator.is_main_process:
-        with explain_disk_full("the final model", final):
-            unwrapped.save_pretrained(final, evaluation_results=results)
+    with weights_to_release(ema, unwrapped):
+        if recipe["evaluation"]["episodes"]:
+            results = evaluate_for_card(accelerator, model, recipe)
+        if accelerator.is_main_process:
+            with explain_disk_full("the final model", final):
+                unwrapped.save_pretrained(final, evaluation_results=results)
     write_rank_record(accelerator, model, out, first_digest, precision)
     accelerator.end_training()
     return final
@@ -461,6 +473,11 @@ def training_time(out: Path) -> dict[str, Any]:
     return {"train_seconds": state.get("train_seconds"), "pieces": state.get("pieces")}
 
 
+def weights_to_release(ema: WeightEMA | None, model: torch.nn.Module) -> contextlib.AbstractContextManager:
+    """The weights a run saves and evaluates: the average's with `training.ema_decay`, else the model's own."""
+    return ema.applied(model) if ema is not None else contextlib.nullcontext(model)
+
+
 def latest_checkpoint(out: Path) -> Path | None:
     """The newest complete checkpoint under out/checkpoints (incomplete ones never get a name)."""
     found = sorted((out / "checkpoints").glob(f"{CHECKPOINT_PREFIX}*")) if (out / "checkpoints").is_dir() else []
@@ -468,10 +485,11 @@ def latest_checkpoint(out: Path) -> Path | None:
 
 
 def save_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path, step: int, best_score: float,
-                    keep_last: int, is_best: bool, timing: dict[str, Any]) -> None:
-    """out/checkpoints/step-N/{model/ (HF format), accelerate/ (resume state), trainer_state.json
-    (the step, the best score and `TrainingClock.state()`'s `timing`)}, written into a staging
-    directory every rank shares, then renamed into place.
+                    keep_last: int, is_best: bool, timing: dict[str, Any], ema: WeightEMA | None = None) -> None:
+    """out/checkpoints/step-N/{model/ (HF format: the weight average's with `ema`), accelerate/
+    (resume state), trainer_state.json (the step, the best score and `TrainingClock.state()`'s
+    `timing`), ema.safetensors (with `ema`)}, written into a staging directory every rank shares,
+    then renamed into place.
 
     If writing fails (a full disk most often), the staging directory is removed, so the failure
     leaves no debris on the full disk, and the last complete checkpoint stays the one a rerun
@@ -481,7 +499,7 @@ def save_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path,
     try:
         with explain_disk_full(f"checkpoint {path.name} (the last complete one is kept for resuming)", path.parent):
             state = {"step": step, "best_score": best_score if math.isfinite(best_score) else None, **timing}
-            _write_checkpoint(accelerator, model, out, path, staging, state, is_best)
+            _write_checkpoint(accelerator, model, out, path, staging, state, is_best, ema)
     except BaseException:
         if accelerator.is_main_process:
             shutil.rmtree(staging, ignore_errors=True)
@@ -493,7 +511,7 @@ def save_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path,
 
 
 def _write_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Path, path: Path, staging: Path,
-                      state: dict[str, Any], is_best: bool) -> None:
+                      state: dict[str, Any], is_best: bool, ema: WeightEMA | None) -> None:
     if accelerator.is_main_process:
         shutil.rmtree(staging, ignore_errors=True)
         staging.mkdir(parents=True)
@@ -503,7 +521,10 @@ def _write_checkpoint(accelerator: Accelerator, model: torch.nn.Module, out: Pat
     if accelerator.is_main_process:
         with atomic_directory(path, staging=staging) as target:
             unwrapped: PDiTForMultiTask = accelerator.unwrap_model(model)
-            unwrapped.save_pretrained(target / "model")
+            with weights_to_release(ema, unwrapped):
+                unwrapped.save_pretrained(target / "model")
+            if ema is not None:
+                ema.save(target / EMA_FILE)
             atomic_write_text(target / "trainer_state.json", json.dumps(state))
         if is_best:
             with atomic_directory(out / "best") as best:
