@@ -58,7 +58,8 @@ description: >
   their runs), as plain `pdit` needed forty Walker2d seeds to decide: forty seeds against the same
   seeds of `dt`, unpaired, threshold 1, read once all are in. With Hopper decided, the shortcut at
   1,000 steps would then be held back from the one model by HalfCheetah alone (1.03 [0.95, 1.11]).
-  Decided: 20.8 against 16.5, 1.26 [1.11, 1.43] (`at least`), so it is (docs/generalist.md).
+  Decided: 20.8 against 16.5, 1.26 [1.11, 1.43] (`at least`), so HalfCheetah alone holds it back
+  (docs/generalist.md).
   Precision `auto`: the committed results trained in bf16 on the AVX-512 bf16 EPYC (HalfCheetah's
   seeds 0 and 1 also in fp32 on the AVX2 EPYC, under results/mujoco-medium-replay/fp32-avx2/). The
   harness: the card's seeds, first target, greedy, last checkpoint.
