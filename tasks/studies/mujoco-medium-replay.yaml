@@ -82,6 +82,12 @@ description: >
   unpaired, threshold 1, read once all forty are in; with `dt-ema0.99-<body>-medium-replay` (the
   same seeds) as its control, and the shortcut against it too (the same change on both, paired),
   reported beside the criterion. Seeds 0-19 of all four rows run first.
+  At forty seeds: `at least` on Walker2d (20.0 against 16.5, 1.21 [1.07, 1.37]), undecided on
+  Hopper (30.1 against 28.2, 1.07 [0.85, 1.37]), so the weight average is not the one model goal 3
+  asks for; its control rises as much on Walker2d (1.16 [1.06, 1.27] of `dt`) and not on Hopper
+  (0.97 [0.87, 1.08]), and it costs the shortcut on Hopper (0.90 [0.74, 1.09] of it, paired;
+  docs/generalist.md). Seeds 0-24 (Hopper) and 0-27 (Walker2d) trained in fp32 on the AVX2 EPYC,
+  the rest in bf16 on the AVX-512 EPYC, both rows alike on every seed.
   Precision `auto`: the committed results trained in bf16 on the AVX-512 bf16 EPYC, except those
   whose `training.mixed_precision` says fp32 (HalfCheetah's weight-average rows, and any run on the
   AVX2 EPYC, where `auto` resolves to fp32), both variants alike (HalfCheetah's seeds 0 and 1 in
