@@ -73,7 +73,9 @@ description: >
   `dt-halfcheetah-medium-replay` and `pdit-shortcut-halfcheetah-medium-replay` run seeds 10-39 (same
   plan), forty a row as Hopper and Walker2d needed: the shortcut against the same seeds of `dt`,
   unpaired, threshold 1, read once all are in (the next session runs what this one's two cores do
-  not hold).
+  not hold). At forty seeds: `at least`, 29.1 against 27.9, 1.05 [1.01, 1.08] (paired 1.05 [1.02,
+  1.08], ahead on 26 of 40; all eighty runs bf16 on the AVX-512 EPYC), so at 1,000 steps the
+  shortcut is decided above `dt` on all three bodies (Hopper on its forty fresh seeds).
   The weight average is `at least` on HalfCheetah, 29.3 against `dt`'s 27.3, 1.08 [1.02, 1.14], and
   1.05 [1.01, 1.10] of the shortcut itself (paired); its control rises as much, `dt` with it 28.6,
   1.05 [1.02, 1.09] of `dt` (paired), so under the same change the shortcut is 1.02 [0.98, 1.07] of
